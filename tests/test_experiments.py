@@ -1,4 +1,5 @@
 """reprolib.experiments without training: the grid as data, run keys, store states, staleness, the loader, the CLI."""
+import ast
 import gzip
 import hashlib
 import io
@@ -98,19 +99,64 @@ def test_bad_specs_are_config_errors():
     assert RunStore("/nonexistent").state(RunSpec.make("matd3", 0)) == "unavailable"  # not implemented yet
 
 
-def test_code_version_ignores_docstrings_but_not_code(tmp_path):
-    pkg = Path(store_mod.__file__).resolve().parents[1]
+def _copy_package(tmp_path) -> Path:
     copy = tmp_path / "reprolib"
-    shutil.copytree(pkg, copy, ignore=shutil.ignore_patterns("__pycache__"))
-    base = store_mod.code_version(copy)
+    shutil.copytree(Path(store_mod.__file__).resolve().parents[1], copy,
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    return copy
+
+
+def test_code_version_ignores_docstrings_but_not_code(tmp_path):
+    copy = _copy_package(tmp_path)
+    base = {k: store_mod.code_version(k, copy) for k in store_mod.KIND_EXCLUDE}
+    assert base["learner"] != base["other"]
     f = copy / "learners" / "ppo.py"
     src = f.read_text()
     f.write_text(src.replace('"""', '"""Edited docs. ', 1))
-    assert store_mod.code_version(copy) == base
-    (copy / "figures.py").write_text("X = 1\n")  # not a module a run depends on
-    assert store_mod.code_version(copy) == base
+    assert {k: store_mod.code_version(k, copy) for k in base} == base
+    for name in ("figures.py", "plotting.py"):  # not modules a run depends on
+        (copy / name).write_text("X = 1\n")
+    assert {k: store_mod.code_version(k, copy) for k in base} == base
     f.write_text(src + "\nEXTRA = 1\n")
-    assert store_mod.code_version(copy) != base
+    assert all(store_mod.code_version(k, copy) != v for k, v in base.items())
+    with pytest.raises(ConfigError, match="kind"):
+        store_mod.code_version("solver", copy)
+
+
+def test_learner_runs_stay_current_when_only_the_competitors_change(tmp_path):
+    copy = _copy_package(tmp_path)
+    base = {k: store_mod.code_version(k, copy) for k in store_mod.KIND_EXCLUDE}
+    f = copy / "competitors" / "sca.py"
+    f.write_text(f.read_text() + "\nEXTRA = 1\n")
+    assert store_mod.code_version("learner", copy) == base["learner"]
+    assert store_mod.code_version("other", copy) != base["other"]
+    assert {m: store_mod.code_kind(m) for m in ("ours-mb", "cppo", "no-kh", "sca", "dinkelbach-bcd")} == \
+        {"ours-mb": "learner", "cppo": "learner", "no-kh": "learner", "sca": "other", "dinkelbach-bcd": "other"}
+
+
+def _imports(path: Path, pkg: Path) -> set[str]:
+    """Dotted names of the reprolib modules ``path`` imports (absolute and relative, at any depth)."""
+    here = ("reprolib", *path.relative_to(pkg).with_suffix("").parts)[:-1]  # the importing package
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            base = list(here[:len(here) - node.level + 1]) if node.level else []
+            mod = ".".join(base + ([node.module] if node.module else []))
+            out |= {mod} | {f"{mod}.{a.name}" for a in node.names}
+    return {m for m in out if m == "reprolib" or m.startswith("reprolib.")}
+
+
+def test_no_hashed_module_imports_what_its_kind_leaves_out():
+    """An excluded module is safe to leave out only while nothing a run executes imports it."""
+    pkg = Path(store_mod.__file__).resolve().parents[1]
+    assert "reprolib.learners.train" in _imports(pkg / "competitors" / "runner.py", pkg)  # the parser sees imports
+    for kind, extra in store_mod.KIND_EXCLUDE.items():
+        left_out = [f"reprolib.{m.removesuffix('.py')}" for m in ("plotting.py", *extra)]
+        for path in store_mod.hashed_modules(pkg, kind):
+            bad = [m for m in _imports(path, pkg) for x in left_out if m == x or m.startswith(x + ".")]
+            assert not bad, f"{path.relative_to(pkg)} (hashed for {kind} runs) imports {bad}"
 
 
 def test_publish_state_and_staleness(tmp_path, monkeypatch):
@@ -125,10 +171,10 @@ def test_publish_state_and_staleness(tmp_path, monkeypatch):
     assert sorted(p.name for p in store.path(spec).iterdir()) == ["agents.csv.gz", "episodes.csv.gz",
                                                                   "run.json", "slots.csv.gz"]
     meta = store.meta(spec)
-    assert meta["spec"] == spec.to_dict() and meta["code_version"] == store_mod.code_version()
+    assert meta["spec"] == spec.to_dict() and meta["code_version"] == store_mod.code_version("learner")
     for name, digest in meta["files"].items():
         assert hashlib.sha256((store.path(spec) / name).read_bytes()).hexdigest() == digest
-    monkeypatch.setattr(store_mod, "code_version", lambda package=None: "0" * 16)
+    monkeypatch.setattr(store_mod, "code_version", lambda *a, **k: "0" * 16)
     assert store.state(spec) == "stale"
 
 
@@ -161,7 +207,7 @@ def test_load_refuses_or_warns_on_stale_runs(tmp_path, monkeypatch):
     store = RunStore(tmp_path)
     for s in specs("fig:traj", "smoke", "paper"):
         _publish(store, s)
-    monkeypatch.setattr(store_mod, "code_version", lambda package=None: "f" * 16)
+    monkeypatch.setattr(store_mod, "code_version", lambda *a, **k: "f" * 16)
     with pytest.warns(StaleRunsWarning):
         load("fig:traj", profile="smoke", store=store)
     with pytest.raises(MissingRunsError, match="other code"):

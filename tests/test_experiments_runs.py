@@ -8,7 +8,6 @@ import time
 import pytest
 
 from reprolib.experiments import RunSpec, RunStore
-from reprolib.experiments import execute as execute_mod
 from reprolib.experiments import store as store_mod
 from reprolib.experiments.execute import execute, run_specs
 from reprolib.experiments.store import TABLES
@@ -67,8 +66,8 @@ def test_dask_local_cluster_with_two_workers_and_a_stale_rerun(tmp_path, monkeyp
     assert all(store.state(s) == "done" for s in runs)
     execute(runs[1].to_dict(), str(ref.root))
     assert _records(store, runs[1]) == _records(ref, runs[1])  # same bytes as a local run
-    for mod in (store_mod, execute_mod):  # other code: the run is stale and a rerun recomputes it
-        monkeypatch.setattr(mod, "code_version", lambda package=None: "e" * 16)
+    # other code: the run is stale and a rerun recomputes it
+    monkeypatch.setattr(store_mod, "code_version", lambda *a, **k: "e" * 16)
     assert ref.state(runs[1]) == "stale"
     assert execute(runs[1].to_dict(), str(ref.root))["status"] == "computed"
     assert ref.meta(runs[1])["code_version"] == "e" * 16 and _records(store, runs[1]) == _records(ref, runs[1])

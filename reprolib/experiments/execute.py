@@ -21,7 +21,7 @@ from typing import Iterable
 
 from .grid import RunSpec
 from ..provenance import atomic_write_text
-from .store import SLOT_COLUMNS, Busy, RunStore, code_version, resolved_profile
+from .store import SLOT_COLUMNS, Busy, RunStore, resolved_profile, spec_code_version
 
 __all__ = ["execute", "run_specs", "train_records", "progress_episodes", "THREAD_ENV"]
 
@@ -74,10 +74,10 @@ def execute(spec: dict, root: str | None = None) -> dict:
     try:
         with store.claim(s) as work:
             meta = store.meta(s)
-            if meta is not None and meta["code_version"] == code_version():
+            if meta is not None and meta["code_version"] == spec_code_version(s):
                 status = "done"
             else:
-                _fresh_work(work)
+                _fresh_work(work, spec_code_version(s))
                 tables, info = train_records(s, work)
                 store.publish(s, tables, info)
                 status = "computed"
@@ -88,14 +88,14 @@ def execute(spec: dict, root: str | None = None) -> dict:
             "seconds": (store.meta(s) or {}).get("timing", {}).get("seconds")}
 
 
-def _fresh_work(work: Path) -> None:
-    """Keep an interrupted run's checkpoint only if the same code wrote it (never resume across code)."""
+def _fresh_work(work: Path, version: str) -> None:
+    """Keep an interrupted run's checkpoint only if the same code (``version``) wrote it (never resume across code)."""
     tag = work / "code_version"
-    if tag.is_file() and tag.read_text() == code_version():
+    if tag.is_file() and tag.read_text() == version:
         return
     shutil.rmtree(work)
     work.mkdir(parents=True)
-    atomic_write_text(tag, code_version())
+    atomic_write_text(tag, version)
 
 
 def _init_worker() -> None:

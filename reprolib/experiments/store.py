@@ -18,7 +18,10 @@ A run directory appears only complete: records are written into ``<root>/.work/<
 learner's checkpoint makes an interrupted run resumable) and the finished directory is renamed into place.
 A published run whose ``code_version`` differs from the current code's is *stale*: listed, never silently
 used. ``code_version`` hashes the syntax trees, without docstrings, of the modules that determine a run's
-numbers (:data:`CODE_EXCLUDE` lists the ones that do not), so documentation edits keep runs current.
+numbers (:data:`CODE_EXCLUDE` lists the ones that determine none), so documentation edits keep runs current.
+The set depends on the kind of run (:func:`code_kind`): a learner run does not hash the solver competitors
+(:data:`KIND_EXCLUDE`), so a change to ``reprolib/competitors/`` leaves the learner runs current; any other
+run hashes everything not in :data:`CODE_EXCLUDE`. Tests check that no hashed module imports an excluded one.
 """
 from __future__ import annotations
 
@@ -42,8 +45,9 @@ from ..provenance import DEFAULT_PACKAGES, atomic_write_bytes, git_state, packag
 from ..validation import ConfigError
 from .grid import RunSpec
 
-__all__ = ["SCHEMA", "TABLES", "SLOT_COLUMNS", "CODE_EXCLUDE", "RunStore", "run_key", "run_hash",
-           "code_version", "default_root", "records_bytes", "COMMITTED_PROFILES", "FLOAT_FORMAT"]
+__all__ = ["SCHEMA", "TABLES", "SLOT_COLUMNS", "CODE_EXCLUDE", "KIND_EXCLUDE", "RunStore", "run_key", "run_hash",
+           "code_version", "code_kind", "spec_code_version", "hashed_modules", "default_root", "records_bytes",
+           "COMMITTED_PROFILES", "FLOAT_FORMAT"]
 
 #: Version of the record layout; part of every key.
 SCHEMA = 1
@@ -57,9 +61,11 @@ SLOT_COLUMNS = ("episode", "slot", "agent", "reward", "position_x", "position_y"
                 "throughput_bits", "data_rate_bps", "energy_total_j", "ee_u")
 #: Profiles whose results are committed under ``paper/results/``; others go to ``build/runs/``.
 COMMITTED_PROFILES = ("quick", "paper")
-#: Modules (relative to the package) that do not change a run's numbers.
-CODE_EXCLUDE = ("experiments", "paper", "theory", "cli.py", "figures.py", "reproduce.py", "provenance.py",
-                "bench.py", "__main__.py")
+#: Modules (relative to the package) that do not change any run's numbers.
+CODE_EXCLUDE = ("experiments", "paper", "theory", "cli.py", "figures.py", "plotting.py", "reproduce.py",
+                "provenance.py", "bench.py", "__main__.py")
+#: Kinds of run (:func:`code_kind`) -> further modules they do not depend on.
+KIND_EXCLUDE = {"learner": ("competitors",), "other": ()}
 
 
 def default_root(profile: str) -> Path:
@@ -70,27 +76,44 @@ def default_root(profile: str) -> Path:
     return repo_root() / ("paper/results" if profile in COMMITTED_PROFILES else "build/runs")
 
 
-def code_version(package: str | os.PathLike | None = None) -> str:
-    """16-hex SHA-256 over the docstring-free syntax trees of the modules that determine a run.
+def code_kind(method: str) -> str:
+    """``"learner"`` for a method trained by the learners' ``train``, ``"other"`` (solvers, own runners)."""
+    from .. import methods
 
-    ``package``: the ``reprolib`` source folder to hash (default: this one, hashed once per process).
+    m = methods.get(method)
+    return "learner" if m.learned and m.runner == methods.Method.runner else "other"
+
+
+def code_version(kind: str = "other", package: str | os.PathLike | None = None) -> str:
+    """16-hex SHA-256 over the docstring-free syntax trees of the modules that determine a run of ``kind``.
+
+    ``kind``: a key of :data:`KIND_EXCLUDE` (:func:`code_kind` of the run's method; ``"other"`` hashes
+    every module not in :data:`CODE_EXCLUDE`). ``package``: the ``reprolib`` source folder to hash
+    (default: this one, hashed once per process and kind).
     """
+    if kind not in KIND_EXCLUDE:
+        raise ConfigError(f"kind = {kind!r} is invalid: must be one of {', '.join(KIND_EXCLUDE)}")
     if package is not None:
-        return _code_version(Path(package).resolve())
-    return _this_code_version()
+        return _code_version(Path(package).resolve(), kind)
+    return _this_code_version(kind)
 
 
-@lru_cache(maxsize=1)
-def _this_code_version() -> str:
-    return _code_version(Path(__file__).resolve().parents[1])
+@lru_cache(maxsize=None)
+def _this_code_version(kind: str) -> str:
+    return _code_version(Path(__file__).resolve().parents[1], kind)
 
 
-def _code_version(pkg: Path) -> str:
+def hashed_modules(pkg: Path, kind: str) -> list[Path]:
+    """The ``.py`` files under ``pkg`` that :func:`code_version` hashes for ``kind``, sorted."""
+    skip = CODE_EXCLUDE + KIND_EXCLUDE[kind]
+    return [p for p in sorted(pkg.rglob("*.py"))
+            if not (p.relative_to(pkg).parts[0] in skip or p.name in skip)]
+
+
+def _code_version(pkg: Path, kind: str) -> str:
     h = hashlib.sha256()
-    for path in sorted(pkg.rglob("*.py")):
+    for path in hashed_modules(pkg, kind):
         rel = path.relative_to(pkg)
-        if rel.parts[0] in CODE_EXCLUDE or rel.name in CODE_EXCLUDE:
-            continue
         tree = ast.parse(path.read_text())
         for node in ast.walk(tree):
             body = getattr(node, "body", None)
@@ -100,6 +123,11 @@ def _code_version(pkg: Path) -> str:
                 node.body = body[1:] or [ast.Pass()]
         h.update(rel.as_posix().encode() + b"\0" + ast.dump(tree).encode() + b"\0")
     return h.hexdigest()[:16]
+
+
+def spec_code_version(spec: RunSpec) -> str:
+    """:func:`code_version` of the kind of run ``spec`` is."""
+    return code_version(code_kind(spec.method))
 
 
 def resolved_profile(spec: RunSpec):
@@ -192,7 +220,7 @@ class RunStore:
             return "unavailable"
         meta = self.meta(spec)
         if meta is not None:
-            return "done" if meta["code_version"] == code_version() else "stale"
+            return "done" if meta["code_version"] == spec_code_version(spec) else "stale"
         lock = self.work(spec).with_suffix(".lock")
         if lock.exists():
             try:
@@ -231,7 +259,8 @@ class RunStore:
             atomic_write_bytes(tmp / f"{name}.csv.gz", data)
             files[f"{name}.csv.gz"] = hashlib.sha256(data).hexdigest()
         meta = {"spec": spec.to_dict(), "name": spec.name(), "hash": run_hash(spec), "key": run_key(spec),
-                "code_version": code_version(), "files": files, "created": utc_now(), "git": git_state(),
+                "code_version": spec_code_version(spec), "code_kind": code_kind(spec.method), "files": files,
+                "created": utc_now(), "git": git_state(),
                 "packages": package_versions((*DEFAULT_PACKAGES, "distributed")), **info}
         atomic_write_bytes(tmp / "run.json", json.dumps(meta, indent=2, sort_keys=True, default=repr).encode())
         final.parent.mkdir(parents=True, exist_ok=True)
