@@ -223,7 +223,8 @@ def clip_grad_norm_per_group_(params: list[nn.Parameter], max_norm: float) -> to
     grads = [p.grad for p in params if p.grad is not None]
     if not grads:
         return torch.zeros(0)
-    sq = torch.stack([g.reshape(g.shape[0], -1).pow(2).sum(1) for g in grads]).sum(0)
+    flat = [g.reshape(g.shape[0], -1) for g in grads]
+    sq = torch.stack([(f * f).sum(1) for f in flat]).sum(0)  # f * f: the bits of pow(2), faster on CPU
     norm = sq.sqrt()
     coef = torch.clamp(max_norm / (norm + 1e-6), max=1.0)
     for g in grads:
