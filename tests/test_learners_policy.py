@@ -79,3 +79,25 @@ def test_evaluate_on_held_out_seeds(run_dir, tmp_path):
     assert len(pd.read_csv(tmp_path / "g.csv")) == 1
     with pytest.raises(ConfigError, match="config.json is missing"):
         load_policy(tmp_path)
+
+
+def test_policies_saved_at_every_evaluation_can_be_evaluated(tmp_path):
+    from reprolib.learners.train import policy_snapshots
+
+    out = tmp_path / "run"
+    torch.set_num_threads(1)
+    reprolib.train("dppo", profile="smoke", seed=2, out=out,
+                   profile_overrides={"episodes": 2, "steps": 10, "eval_every": 1})
+    snaps = policy_snapshots(out)
+    assert list(snaps) == [0, 1]  # one per evaluation, keyed by the episode it followed
+    final = torch.load(out / "checkpoint.pt", weights_only=False)["learner"]["ac"]
+    last, first = (torch.load(snaps[e], weights_only=False)["ac"] for e in (1, 0))
+    assert all(torch.equal(final[k], last[k]) for k in final)
+    assert any(not torch.equal(final[k], first[k]) for k in final)  # the update between them changed it
+    a = evaluate(out, episodes=1, seed=0, out=tmp_path / "a.csv", checkpoint=snaps[0])
+    b = evaluate(out, episodes=1, seed=0, out=tmp_path / "b.csv", checkpoint=snaps[1])
+    c = evaluate(out, episodes=1, seed=0, out=tmp_path / "c.csv")
+    pd.testing.assert_frame_equal(b, c)  # the last snapshot is the final policy
+    assert a["return"].iloc[0] != b["return"].iloc[0]
+    with pytest.raises(ConfigError, match="nope.pt is missing"):
+        load_policy(out, checkpoint=out / "nope.pt")

@@ -141,16 +141,19 @@ class Policy:
         return {a: (int(act[u]) if lr.dims.action_kind == "discrete" else act[u]) for u, a in enumerate(self.agents)}
 
 
-def load_policy(run_dir, *, seed: int = 0) -> Policy:
+def load_policy(run_dir, *, seed: int = 0, checkpoint=None) -> Policy:
     """The trained policy of the run in ``run_dir`` (written by ``reprolib.train(..., out=run_dir)``).
 
     Only runs on the UAV environment can be rebuilt from their folder (the environment fixes the
     network sizes); the policy acts on :func:`reprolib.env.pz.parallel_env` of the run's scenario.
+    ``checkpoint``: None for the run's latest policy (``checkpoint.pt``), or a file holding an earlier one
+    (the snapshots the run saved at its evaluations, :func:`reprolib.learners.train.policy_snapshots`).
     """
     from reprolib.env.pz import parallel_env
 
     run_dir = pathlib.Path(run_dir)
-    cfile, ckpt = run_dir / "config.json", run_dir / "checkpoint.pt"
+    cfile = run_dir / "config.json"
+    ckpt = run_dir / "checkpoint.pt" if checkpoint is None else pathlib.Path(checkpoint)
     for f in (cfile, ckpt):
         if not f.exists():
             raise ConfigError(f"run_dir = {str(run_dir)!r} is invalid: {f.name} is missing (not a finished training run)")
@@ -161,28 +164,30 @@ def load_policy(run_dir, *, seed: int = 0) -> Policy:
 
     core = make_uav_core(1, 0, scn, **config["profile"]["env_options"])
     lr = Learner(_method_config(config["method_config"]), core, seed=0, steps=1, total_iterations=1)
-    lr.ac.load_state_dict(torch.load(ckpt, weights_only=False)["learner"]["ac"])
+    saved = torch.load(ckpt, weights_only=False)
+    lr.ac.load_state_dict(saved["learner"]["ac"] if "learner" in saved else saved["ac"])
     pol = Policy(lr, env.possible_agents, seed=seed)
     pol.config, pol.scenario, pol.env_options = config, scn, dict(config["profile"]["env_options"])
     return pol
 
 
 def evaluate(run_dir, *, episodes: int = 10, seed: int = 0, deterministic: bool = True,
-             out=None) -> pd.DataFrame:
+             out=None, checkpoint=None) -> pd.DataFrame:
     """Per-episode metrics of a run's policy on held-out seeds, with the reference returns on the same seeds.
 
     Episode ``k`` resets the PettingZoo env with ``seed_int(seed, EVAL_STREAM, k)`` (never a training
     or in-training evaluation seed). Columns: ``episode``, ``env_seed``, ``return`` (sum over agents and
     slots), ``random_return``, ``straight_line_return``, the episode sums of the per-agent ``info``
     metrics summed over agents (``throughput_bits``, ``energy_total_j``, ...) and ``ee_bits_per_j``.
-    Written to ``out`` (default ``run_dir/evaluation.csv``).
+    Written to ``out`` (default ``run_dir/evaluation.csv``). ``checkpoint``: which policy
+    (:func:`load_policy`; None: the latest).
     """
     from reprolib.env.core import COPY_INFO_KEYS
     from reprolib.env.pz import parallel_env
 
     check_int("episodes", episodes, low=1)
     check_int("seed", seed, low=0)
-    pol = load_policy(run_dir, seed=seed)
+    pol = load_policy(run_dir, seed=seed, checkpoint=checkpoint)
     env = parallel_env(pol.scenario, **pol.env_options)
     ref_core = pol.learner.core
     rows = []

@@ -12,7 +12,10 @@ Each iteration is :func:`reprolib.learners.algorithm.run_iteration` (Algorithm 1
 * ``slots.csv`` - one row per (evaluation, slot, agent) of deterministic evaluation episodes: reward,
   per-slot metrics and, when the environment reports them, positions (Fig. 8);
 * ``references.csv`` - one row per evaluation: its return next to the returns of the random policy and
-  (UAV env) the straight-line heuristic on the same environment seed (:func:`~reprolib.learners.policy.reference_returns`).
+  (UAV env) the straight-line heuristic on the same environment seed (:func:`~reprolib.learners.policy.reference_returns`);
+* ``policies/<episode>.pt`` - the policy (actor-critic weights and statistics) at every evaluation, so that
+  checkpointed policies can be evaluated on many held-out episodes afterwards
+  (``reprolib.load_policy(out, checkpoint=...)``, :func:`policy_snapshots`).
 
 ``torch.set_num_threads(1)`` is set for the run: the networks are tiny, so intra-op threads cost more
 in synchronisation than they save, one thread makes the float reductions run in a fixed order (same
@@ -41,7 +44,18 @@ from .learner import Learner, seed_int
 from .policy import reference_returns
 from .vec import make_core
 
-__all__ = ["RunRecord", "Learner", "train", "make_uav_core", "resolve_scenario", "PROFILE_OVERRIDES"]
+__all__ = ["RunRecord", "Learner", "train", "make_uav_core", "resolve_scenario", "PROFILE_OVERRIDES",
+           "POLICY_DIR", "policy_snapshots"]
+
+#: Folder (in a run's ``out``) of the policy snapshots taken at every evaluation.
+POLICY_DIR = "policies"
+
+
+def policy_snapshots(out) -> dict[int, pathlib.Path]:
+    """``episode -> snapshot file`` of the policies a run saved at its evaluations (oldest first)."""
+    d = pathlib.Path(out) / POLICY_DIR
+    return {int(p.stem): p for p in sorted(d.glob("*.pt"), key=lambda p: int(p.stem))}
+
 
 #: Profile fields a run may override (``train(profile_overrides=...)``).
 PROFILE_OVERRIDES = tuple(k for k in TRAINING_FIELDS if k not in ("name", "method_overrides"))
@@ -272,6 +286,10 @@ def _run(cfg: MethodConfig, env_fn, scenario, prof: Profile, seed: int, config: 
                 refs = reference_returns(eval_core, seed_int(seed, 2000))
             ref_rows.append({"episode": ep["episode"], "eval_return": float(sum(r["reward"] for r in ev)),
                              **{f"{k}_return": v for k, v in refs.items()}})
+            if out_path is not None:  # rewritten identically if the iteration is redone after a resume
+                _save_checkpoint({"ac": learner.ac.state_dict(), "episode": ep["episode"],
+                                  "iteration": learner.iteration},
+                                 out_path / POLICY_DIR / f"{ep['episode']}.pt")
         if bar is not None:
             bar.update(epi)
             bar.set_postfix(ret=f"{ep['return']:.4g}")
@@ -291,6 +309,7 @@ def _write_csv(df: pd.DataFrame, path: pathlib.Path) -> None:
 
 
 def _save_checkpoint(obj: dict, path: pathlib.Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_open(path, "wb") as fh:
         torch.save(obj, fh)
 
