@@ -125,9 +125,12 @@ PROFILES: Mapping[str, Profile] = MappingProxyType({
                  "env_seeds": list(range(4)),
                  "algorithm_episodes": 40,
                  "theory": {"instances": 200, "steps": 600, "bases": 20, "xi_steps": 2000}}),
-    # Section V: 2000 episodes x N = 100 slots; PAPER_NUM_ENVS episodes per iteration (num_envs=1: Algorithm 1)
+    # Section V: 2000 episodes x N = 100 slots; PAPER_NUM_ENVS episodes per iteration (num_envs=1: Algorithm 1).
+    # Checkpoints every 500 episodes: once D^E is full (1e5 rows per agent) a checkpoint is ~2.2 GB and takes
+    # as long to write as several training iterations (`reprolib bench train`: record_writing), so every 50 episodes
+    # cost more than the training itself; what is computed does not depend on it (resume granularity only).
     "paper": Profile(
-        "paper", episodes=2000, num_envs=PAPER_NUM_ENVS, eval_every=250, checkpoint_every=50,
+        "paper", episodes=2000, num_envs=PAPER_NUM_ENVS, eval_every=250, checkpoint_every=500,
         seeds=5, sweep_seeds=3, cell_timeout=48 * 3600.0,
         samples={"kinematics_episodes": 1000, "kinematics_oracle_states": 100,
                  "channel_scalar_draws": 400_000, "channel_slot_draws": 40_000,
