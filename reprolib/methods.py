@@ -8,7 +8,8 @@ Ids are chosen so that the paper's method cannot be confused with a variant: ``o
 MB-DRL ("Ours" in Tables III-IV and Fig. 6, "Full" in Table IV); ``ours-mf`` is the same network without
 the model, the "Ours" curve of Fig. 5(a). Each baseline has a model-free id (``cppo``) and a model-based
 twin (``cppo-mb``, Fig. 5(b)). The four SOTA competitors of Table III (Section V-A, "Baselines") are
-reprolib's re-implementations of the cited method families (:mod:`reprolib.competitors`); an entry with
+reprolib's re-implementations of the cited method families (:mod:`reprolib.competitors`, each with its
+own ``runner``; only entries with the learners' runner have a ``MethodConfig``); an entry with
 ``implemented=False`` is listed, never run.
 """
 from __future__ import annotations
@@ -93,12 +94,14 @@ _ENTRIES: tuple[Method, ...] = (
     Method("no-kh", "No-KH", "model-based", "ablation", "ours", _CB[7],
            "Table IV: ours-mb with kappa = 0"),
     Method("matd3", "Wu (MATD3)", "model-free", "sota", "wu", _CB[4],
-           "Wu et al.: decentralised MATD3 without communication", implemented=False),
+           "Wu et al.: decentralised MATD3 without communication (reprolib re-implementation)",
+           runner="reprolib.competitors.matd3:train"),
     Method("dinkelbach-bcd", "Qin (Dinkelbach-BCD)", "solver", "sota", "qin", _CB[5],
            "Qin et al.: Dinkelbach over block-coordinate descent (reprolib re-implementation)",
            runner="reprolib.competitors.runner:solve"),
     Method("drl-sca", "Yang (DRL-SCA)", "model-free", "sota", "yang", _CB[6],
-           "Yang et al.: centralised DRL trajectory + SCA resources", implemented=False),
+           "Yang et al.: centralised DRL trajectory + per-slot solver resources (reprolib re-implementation)",
+           runner="reprolib.competitors.drl_sca:train"),
     Method("sca", "Song (SCA)", "solver", "sota", "song", _CB[9],
            "Song et al.: SCA over trajectory and RIS phases (reprolib re-implementation)",
            runner="reprolib.competitors.runner:solve"),
@@ -120,9 +123,10 @@ def get(method_id: str) -> Method:
 def learner_config(method_id: str, **overrides):
     """The ``MethodConfig`` of a learned method, with ``overrides`` applied (see :func:`~reprolib.learners.config.apply_overrides`)."""
     m = get(method_id)
-    if not m.learned or not m.implemented:
+    if not m.learned or not m.implemented or m.runner != Method.runner:
         raise ConfigError(f"method = {method_id!r} is invalid: it is not a learned method reprolib can train "
-                          f"(setting {m.setting!r}{'' if m.implemented else ', not implemented yet'})")
+                          f"(setting {m.setting!r}{'' if m.implemented else ', not implemented yet'}"
+                          f"{'' if m.runner == Method.runner else ', own runner ' + m.runner})")
     from .learners.methods import get_method
 
     return get_method(method_id, **overrides)

@@ -96,7 +96,7 @@ def test_bad_specs_are_config_errors():
         run_hash(RunSpec.make("ours-mb", 0, profile_overrides={"bogus": 1}))
     with pytest.raises(ConfigError, match="label"):
         specs("fig:nope", "quick", "paper")
-    assert RunStore("/nonexistent").state(RunSpec.make("matd3", 0)) == "unavailable"  # not implemented yet
+    assert RunStore("/nonexistent").state(RunSpec.make("nope", 0)) == "unavailable"  # not in the registry
 
 
 def _copy_package(tmp_path) -> Path:

@@ -9,7 +9,8 @@ from reprolib.validation import ConfigError
 
 
 def test_registry_and_learner_configs_name_the_same_methods():
-    learned = {m.id for m in methods.METHODS.values() if m.learned and m.implemented}
+    learned = {m.id for m in methods.METHODS.values()
+               if m.learned and m.implemented and m.runner == methods.Method.runner}
     assert learned == set(learner_methods.METHODS)
     for mid in learned:
         cfg = methods.learner_config(mid)
@@ -31,6 +32,8 @@ def test_unknown_or_untrainable_method_is_a_clear_error():
         methods.get("nope")
     with pytest.raises(ConfigError, match="'sca' is invalid: it is not a learned method"):
         methods.learner_config("sca")
+    with pytest.raises(ConfigError, match="'matd3' is invalid: .*own runner reprolib.competitors.matd3:train"):
+        methods.learner_config("matd3")
 
 
 def test_figures_read_labels_and_colours_from_the_registry():
@@ -91,8 +94,10 @@ def test_reprolib_train_runs_through_the_registry(monkeypatch):
     seen = {}
     monkeypatch.setattr("reprolib.learners.train.train", lambda mid, **kw: seen.update(mid=mid, **kw) or "records")
     assert methods.run("dppo", seed=3) == "records" and seen == {"mid": "dppo", "seed": 3}
-    with pytest.raises(ConfigError, match="'matd3' is invalid: it is not implemented yet"):
-        methods.run("matd3")
+    pending = dataclasses.replace(methods.get("matd3"), id="pending", implemented=False)
+    monkeypatch.setitem(methods.METHODS, "pending", pending)
+    with pytest.raises(ConfigError, match="'pending' is invalid: it is not implemented yet"):
+        methods.run("pending")
 
 
 def test_scenario_presets():

@@ -8,8 +8,11 @@ are scored by the one scorer on that model and on the environment's stochastic c
 
 Modules: ``bounds`` (SCA surrogates), ``model`` (solver knowledge, scoring), ``blocks`` (time-share, RIS
 and trajectory blocks), ``dinkelbach`` (the fractional-programming loop), ``sca`` (Song), ``bcd`` (Qin),
-``runner`` (the registry entry point and records).
+``runner`` (the solvers' registry entry point and records); ``td3`` (TD3 for stacked agents),
+``offpolicy`` (the learned competitors' training run and records), ``matd3`` (Wu), ``drl_sca`` (Yang).
 """
 from .config import SolverConfig
+from .matd3 import OffPolicyConfig
+from .td3 import TD3Config
 
-__all__ = ["SolverConfig"]
+__all__ = ["SolverConfig", "OffPolicyConfig", "TD3Config"]

@@ -41,7 +41,8 @@ from ..scenario import Scenario
 from ..system import energy, objective
 from . import bounds, model
 
-__all__ = ["Problem", "State", "solve", "start", "time_shares", "ris", "trajectory", "next_radius", "SOLVERS"]
+__all__ = ["Problem", "State", "solve", "start", "time_shares", "ris", "ris_minorise", "trajectory", "next_radius",
+           "SOLVERS"]
 
 #: cvxpy solvers tried in order: Clarabel, then SCS / ECOS with a warning.
 SOLVERS = ("CLARABEL", "SCS", "ECOS")
@@ -221,22 +222,34 @@ def ris(prob_: Problem, state: State, lam: float, iters: int = 20) -> State:
     scn = prob_.scn
     plan = state.plan
     ch = model.model_channels(scn, plan.q)
-    ur = ch.ur
-    g = ur.amplitude[..., None] * np.asarray(ch.h_ra)[:, None, :] * ur.ris  # [N, U, M]
-    a2 = np.sum(np.abs(ur.uav) ** 2, axis=-1)  # [N, U]
-    t = np.sum(np.conj(ur.uav) * ch.h_ua, axis=-1) / a2  # direct part along a_u
     v = plan.refl if plan.refl is not None else state.result.refl
-    v = np.exp(1j * np.angle(v))
     snr = state.result.snr_ap[..., 0]
     tau_r = plan.tau_r.sum(axis=-1)
     w = tau_r / (1.0 + snr)  # d/d gain of sum tau^R log2(1 + gain * const), up to a per-slot constant
-    w = np.where(w.sum(axis=1, keepdims=True) > 0, w, 1.0) * a2
-    for _ in range(iters):
-        s = np.sum(g * v[:, None, :], axis=-1) + t  # [N, U]
-        c = np.sum(w[..., None] * np.conj(s)[..., None] * g, axis=1)  # [N, M]
-        v = np.exp(-1j * np.angle(c))
+    w = np.where(w.sum(axis=1, keepdims=True) > 0, w, 1.0)
+    v = ris_minorise(ch, v, w, iters)
     new = State.of(scn, plan.replace(refl=v, phases=None))
     return new if _better(scn, state, new, lam) else state
+
+
+def ris_minorise(ch, v, w, iters: int) -> np.ndarray:
+    """Minorise-maximise ascent of ``sum_u w_u ||hbar_u||^2`` over unit-modulus reflections ``v`` [..., M].
+
+    ``ch``: model channels with batch dims ``[...]`` (slots, or copies of the env); ``w`` [..., U] >= 0
+    the UAVs' weights. Each step maximises the weighted tangent of the convex quadratic on the unit
+    circle in closed form (module docstring), so the weighted sum never decreases.
+    """
+    ur = ch.ur
+    g = ur.amplitude[..., None] * np.asarray(ch.h_ra)[..., None, :] * ur.ris  # [..., U, M]
+    a2 = np.sum(np.abs(ur.uav) ** 2, axis=-1)  # [..., U]
+    t = np.sum(np.conj(ur.uav) * ch.h_ua, axis=-1) / a2  # direct part along a_u
+    w = np.asarray(w, float) * a2
+    v = np.exp(1j * np.angle(v))
+    for _ in range(iters):
+        s = np.sum(g * v[..., None, :], axis=-1) + t  # [..., U]
+        c = np.sum(w[..., None] * np.conj(s)[..., None] * g, axis=-2)  # [..., M]
+        v = np.exp(-1j * np.angle(c))
+    return v
 
 
 # ----------------------------------------------------------------------------- trajectory
