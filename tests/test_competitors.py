@@ -3,6 +3,8 @@
 Each check is against something independent of the solver: the true term at random points (bounds),
 the one scorer (feasibility, monotonicity) and a grid search of the same tiny problem (optimality).
 """
+import warnings
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -206,6 +208,17 @@ def test_evaluations_on_model_and_env_channels():
     assert again[1]["ee_bits_per_j"] == rows[1]["ee_bits_per_j"]
     assert other[1]["ee_bits_per_j"] != rows[1]["ee_bits_per_j"]
     assert rows[1]["energy_total_j"] == pytest.approx(rows[0]["energy_total_j"], rel=1e-3)  # flight dominates
+
+
+def test_clarabel_solves_the_paper_scale_trajectory_step(monkeypatch):
+    """The scaled trajectory step of the full paper scenario is solved by Clarabel itself (no fall-back)."""
+    monkeypatch.setattr(blocks, "SOLVERS", ("CLARABEL",))
+    prob = blocks.Problem.of(Scenario.paper())
+    st = blocks.start(prob)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # cvxpy's canonicalisation-backend notice
+        cand = blocks._trajectory_step(prob, st, st.ee, 100.0, "CLARABEL")
+    assert cand is not None and model.feasible(prob.scn, cand.plan, cand.result)
 
 
 def test_registry_runs_the_solvers():

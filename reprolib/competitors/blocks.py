@@ -46,8 +46,8 @@ __all__ = ["Problem", "State", "solve", "start", "time_shares", "ris", "ris_mino
 
 #: cvxpy solvers tried in order: Clarabel, then SCS / ECOS with a warning.
 SOLVERS = ("CLARABEL", "SCS", "ECOS")
-#: Iteration cap of the SCS fall-back: uncapped, SCS needs many minutes on the paper-scale trajectory
-#: problem; a capped run that does not converge counts as a failed (rejected) step.
+#: Iteration cap of the SCS fall-back (uncapped, SCS needs many minutes on the paper-scale trajectory
+#: problem); a capped run that does not converge counts as a failed (rejected) step.
 SCS_MAX_ITERS = 2000
 _MBIT = 1e-6  # objective and bit variables in Mbit: keeps the conic problems well scaled
 
@@ -289,10 +289,14 @@ def _trajectory_step(prob_: Problem, state: State, lam: float, radius: float, so
     slope = bounds.rate_slope(d2_r, gain, a_exp)  # [N, U, K] (< 0)
     f_r = bounds.rate(d2_r, gain, a_exp)
 
-    q = cp.Variable(((n + 1) * u, 3))
-    v = cp.Variable(((n + 1) * u, 3))
-    a = cp.Variable((n * u, 3))
     flat = lambda x: np.asarray(x).reshape(-1, 3)  # noqa: E731
+    # scaled variables (O(1) entries): q = q_r + radius x_q, v = v_max x_v, a = a_max x_a, and the rate bound
+    # expanded around the anchor; in metres (and with 1e30 caps) Clarabel stalled on the paper-scale problem
+    # ("insufficient progress" at a 2e-3 gap) and the step fell back to SCS
+    xq, xv, xa = cp.Variable(((n + 1) * u, 3)), cp.Variable(((n + 1) * u, 3)), cp.Variable((n * u, 3))
+    q = flat(q_r) + radius * xq
+    v = scn.v_max * xv
+    a = scn.a_max * xa
     q0 = np.broadcast_to(np.asarray(scn.uav_start, float), (u, 3))
     qf = np.broadcast_to(np.asarray(scn.uav_end, float), (u, 3))
     lo = np.array([scn.area_x[0], scn.area_y[0], scn.z_min])
@@ -306,36 +310,40 @@ def _trajectory_step(prob_: Problem, state: State, lam: float, radius: float, so
             cp.norm(q[2 * u:] - q[u:-u], 2, axis=1) <= scn.v_max * dt,               # C4a
             cp.norm(q - np.tile(qf, (n + 1, 1)), 2, axis=1) <= remaining,            # C4b
             q >= lo, q <= hi,                                                        # C2b
-            cp.abs(q - flat(q_r)) <= radius]                                         # trust region
+            cp.abs(xq) <= 1.0]                                                       # trust region
     if scn.uav_terminal_velocity == "zero":
         cons.append(v[n * u:] == 0)
     e_fly = dt * cp.sum(_propulsion_upper(scn, v[u:], flat(v_r[1:]), cons)) * _MBIT
     # offloaded bits, lower bound: sum tau B [f_r + f'_r (|q - p|^2 - D_r)]
-    qs = q[u:]  # slots 1..N, row n*U + u
+    # slots 1..N, row n*U + u: q = q_r + radius x, expanded so that the cones see O(1) entries
+    xs, qs_r = xq[u:], flat(q_r[1:])
     c = (tau * B * slope).reshape(n * u, k)  # <= 0
     pts = np.broadcast_to(ue[:, None, :, :], (n, u, k, 3)).reshape(n * u, k, 3)
-    csum = c.sum(axis=1)
-    cp_lin = np.einsum("rk,rkj->rj", c, pts)
-    const_rows = (np.sum(tau * B * (f_r - slope * d2_r), axis=-1).reshape(n * u)
-                  + np.einsum("rk,rk->r", c, np.sum(pts ** 2, -1)))
-    bits_lb_rows = (cp.multiply(csum, cp.sum(cp.square(qs), axis=1)) - 2 * cp.sum(cp.multiply(cp_lin, qs), axis=1)
-                    + const_rows)
+    const_rows = np.sum(tau * B * (f_r - slope * d2_r), axis=-1).reshape(n * u)
+    d = qs_r[:, None, :] - pts                                   # [rows, K, 3] anchor minus UE
+    # sum_k c_k |d_k + radius x|^2 = sum_k c_k |d_k|^2 + 2 radius (sum_k c_k d_k)^T x + radius^2 (sum_k c_k) |x|^2
+    bits_lb_rows = (const_rows + np.einsum("rk,rk->r", c, np.sum(d ** 2, -1))
+                    + 2 * radius * cp.sum(cp.multiply(np.einsum("rk,rkj->rj", c, d), xs), axis=1)
+                    + radius ** 2 * cp.multiply(c.sum(axis=1), cp.sum(cp.square(xs), axis=1)))
     # bits beyond what slot n+1 can process are cut by the C13 repair: count min(lower bound, capacity)
-    total_lb = cp.sum(cp.minimum(bits_lb_rows, _capacity_rows(scn, state.result)))
+    cap = _capacity_rows(scn, state.result)
+    fin = np.flatnonzero(np.isfinite(cap))  # rows without a next slot (slot N) are not capped: no 1e30 constants
+    inf = np.flatnonzero(~np.isfinite(cap))
+    total_lb = cp.sum(cp.minimum(bits_lb_rows[fin], cap[fin])) + (cp.sum(bits_lb_rows[inf]) if len(inf) else 0.0)
     # per-UE offloaded bits are needed only for the local-computing piece
     o_r = state.result.l_o.sum(axis=(0, 1))
     if scn.local_rule in ("none", "causal") or np.all(o_r >= scn.task_bits):
         num, e_loc = total_lb, 0.0
     else:  # UEs below L_k contribute a constant; their bits enter through the piece of _local_terms
-        per_ue = _per_ue_bits(tau, B, f_r, slope, d2_r, qs, pts, n, u, k)
+        per_ue = _per_ue_bits(tau, B, f_r, slope, d2_r, qs_r, xs, radius, pts, n, u, k)
         num, e_loc = _local_terms(scn, per_ue, o_r, lam)
     e_tx = scn.ue_power * float(tau.sum()) * _MBIT
     obj = cp.Maximize(num - lam * (e_fly + e_tx) - e_loc)
     if not solve(cp.Problem(obj, cons), solver):
         return None
-    qn = q.value.reshape(n + 1, u, 3)
-    vn = v.value.reshape(n + 1, u, 3)
-    an = a.value.reshape(n, u, 3)
+    qn = np.asarray(q.value).reshape(n + 1, u, 3)
+    vn = np.asarray(v.value).reshape(n + 1, u, 3)
+    an = np.asarray(a.value).reshape(n, u, 3)
     qn, vn, an = _exact_kinematics(scn, qn, vn, an)
     if qn is None:
         return None
@@ -371,24 +379,30 @@ def _propulsion_upper(scn: Scenario, v, v_r, cons: list):
     return blade + scn.rotor_pi * y + parasite
 
 
-def _per_ue_bits(tau, B, f_r, slope, d2_r, qs, pts, n, u, k):
+def _sq_dist(q_r, p, radius: float, x):
+    """``|q_r + radius x - p|^2`` per row, expanded (``|d|^2 + 2 radius d^T x + radius^2 |x|^2``, ``d = q_r - p``)."""
+    d = q_r - p
+    return np.sum(d ** 2, axis=1) + 2 * radius * cp.sum(cp.multiply(d, x), axis=1) + radius ** 2 * cp.sum(cp.square(x), axis=1)
+
+
+def _per_ue_bits(tau, B, f_r, slope, d2_r, qs_r, xs, radius, pts, n, u, k):
     """Lower bound of each UE's offloaded bits ``O_k`` (a length-K cvxpy expression)."""
     out = []
     for j in range(k):
         c = (tau[..., j] * B * slope[..., j]).reshape(n * u)
-        p = pts[:, j, :]
-        d2 = cp.sum(cp.square(qs - p), axis=1)
+        d2 = _sq_dist(qs_r, pts[:, j, :], radius, xs)
         out.append(cp.sum(cp.multiply(c, d2)) + float(np.sum(tau[..., j] * B * (f_r[..., j] - slope[..., j] * d2_r[..., j]))))
     return cp.hstack(out)
 
 
 def _capacity_rows(scn: Scenario, res: objective.PlanResult) -> np.ndarray:
     """Bits UAV u can process in slot n+1 [Mbit] per row ``n U + u`` (slots 1..N): on-board CPU (C14) plus
-    the anchor's forwarded bits (held fixed; the repair and the acceptance test see the real relay)."""
+    the anchor's forwarded bits (held fixed; the repair and the acceptance test see the real relay); ``inf``
+    in slot N, which has no next slot."""
     n, u = scn.num_slots, scn.num_uavs
     cap = np.full((n, u), np.inf)
     cap[:-1] = scn.cpu_uav * scn.slot_duration / scn.cycles_per_bit_uav + res.l_r[1:].sum(axis=-1)
-    return np.minimum(cap, 1e30).reshape(n * u) * _MBIT
+    return cap.reshape(n * u) * _MBIT
 
 
 def _exact_kinematics(scn: Scenario, q, v, a):
