@@ -102,7 +102,10 @@ def cmd_bench(args) -> int:
         from .competitors import bench as mod
     else:
         from .learners import bench as mod
-    _print(mod.run(quick=args.quick), args.json, mod.format)
+    if args.baseline is not None and args.target != "train":
+        raise UsageError(f"--baseline is invalid for bench {args.target}: only bench train compares checkouts")
+    kw = {"baseline": args.baseline} if args.baseline is not None else {}
+    _print(mod.run(quick=args.quick, **kw), args.json, mod.format)
     return 0
 
 
@@ -251,6 +254,9 @@ def build_parser() -> argparse.ArgumentParser:
     bn.add_argument("target", choices=["system", "env", "train", "competitors"])
     bn.add_argument("--json", action="store_true", help="print one JSON object")
     bn.add_argument("--quick", action="store_true", help="fewer repetitions")
+    bn.add_argument("--baseline", metavar="CHECKOUT",
+                    help="train: also measure the reprolib checkout at CHECKOUT (e.g. main before a change) side by "
+                         "side with this one, alternating in fresh processes")
     bn.set_defaults(func=cmd_bench)
 
     th = sub.add_parser("theory", help="appendix theory checks").add_subparsers(dest="action", required=True)

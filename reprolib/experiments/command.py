@@ -29,6 +29,9 @@ def add_parser(sub) -> None:
     p.add_argument("--store", help="store root (default: paper/results for quick/paper, build/runs for smoke)")
     p.add_argument("--stale", action="store_true", help="run: also recompute stale runs")
     p.add_argument("--json", action="store_true", help="status: one JSON object keyed by label")
+    p.add_argument("--bench", action="store_true",
+                   help="plan: measure a rate (reprolib bench train's projection of a short run, now, on this machine) "
+                        "for every learned method without a finished run in the store; cached per code version")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=main)
 
@@ -60,6 +63,42 @@ def measured_rates(labels: dict, store: RunStore) -> dict:
                 seen.setdefault((s.method, s.profile), {})[s] = rate
                 seen.setdefault((methods.get(s.method).setting, s.profile), {})[s] = rate
     return {k: statistics.median(v.values()) for k, v in seen.items()}
+
+
+def _bench_cache(store: RunStore):
+    """Where bench rates are cached: the store root, else the uncommitted smoke store (never paper/results)."""
+    from .store import default_root
+
+    return (store.root if store.root is not None else default_root("smoke")) / "bench_rates.json"
+
+
+def bench_rates(todo: list, store: RunStore, measure: bool) -> dict:
+    """Seconds per episode from ``reprolib.learners.bench.rate`` for the learned methods of ``todo``, keyed like
+    :func:`measured_rates`, for the current learner code version and this host. Cached in the store root
+    (``bench_rates.json``); with ``measure``, methods missing from the cache are measured (about ten
+    iterations' time each) and added."""
+    import platform
+
+    from .store import code_version, code_kind
+
+    path = _bench_cache(store)
+    cache = json.loads(path.read_text()) if path.is_file() else {}
+    version, host = code_version("learner"), platform.node()
+    out = {}
+    for method, profile in sorted({(s.method, s.profile) for s in todo if code_kind(s.method) == "learner"}):
+        key = f"{method}|{profile}|{version}|{host}"
+        if key not in cache and measure:
+            from ..learners.bench import rate
+
+            print(f"bench rate: {method} ({profile} profile) ...", flush=True)
+            cache[key] = rate(method, profile)
+            from ..provenance import atomic_write_bytes
+
+            path.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write_bytes(path, json.dumps(cache, indent=2, sort_keys=True).encode())
+        if key in cache:
+            out[(method, profile)] = cache[key]["s_per_episode"]
+    return out
 
 
 def _distinct(labels: dict) -> list:
@@ -102,7 +141,11 @@ def main(args) -> int:
     todo = [s for s in _distinct(labels) if store.state(s) in want]
     if args.action == "plan":
         rates = measured_rates(labels, store)
-        known = [e for e in (estimate_seconds(s, rates) for s in todo) if e is not None]
+        benched = bench_rates([s for s in todo if estimate_seconds(s, rates) is None], store, args.bench)
+        source = {s: "store" if estimate_seconds(s, rates) is not None else
+                  "bench" if estimate_seconds(s, benched) is not None else None for s in todo}
+        known = [estimate_seconds(s, rates) if source[s] == "store" else estimate_seconds(s, benched)
+                 for s in todo if source[s]]
         for lab, v in st.items():
             todo_l = [n for k in want for n in v["runs"].get(k, [])]
             print(f"{lab}: {v['done']} done, {len(todo_l)} to compute, {v['stale']} stale, "
@@ -110,11 +153,15 @@ def main(args) -> int:
             for n in todo_l:
                 print(f"  {n}")
         unknown = len(todo) - len(known)
+        n_src = Counter(v for v in source.values() if v)
         print(f"{len(todo)} distinct runs to compute; estimated {_fmt_h(sum(known))} on one core, "
               f"{_fmt_h(sum(known) / args.jobs)} with --jobs {args.jobs} (ideal scaling)"
-              + (f" (+{unknown} runs without a measured rate: no finished run of the same setting and profile)"
-                 if unknown else "") + "; rates: median s/episode of the store's finished runs of the same method, else of the same "
-              "setting (model-free / model-based), measured under whatever load the machine had")
+              + (f" (+{unknown} runs without a rate: no finished run of the same setting and profile"
+                 + ("" if args.bench else "; --bench measures one for learned methods") + ")" if unknown else "")
+              + f"; rates of {n_src.get('store', 0)} runs: median s/episode of the store's finished runs of the same "
+              "method, else of the same setting (model-free / model-based), measured under whatever load the machine "
+              f"had; of {n_src.get('bench', 0)} runs: `reprolib bench train`'s projection of a short run of the method "
+              f"(records and checkpoints included; cached in {_bench_cache(store)})")
         return 0
     skipped = [s for specs in labels.values() for s in specs if store.state(s) == "unavailable"]
     if skipped:

@@ -16,8 +16,16 @@ Measured on one thread (as training runs), side by side in one process:
 """
 from __future__ import annotations
 
+import collections
+import contextlib
 import dataclasses
+import json
 import math
+import os
+import pathlib
+import subprocess
+import sys
+import tempfile
 import time
 
 import numpy as np
@@ -30,9 +38,9 @@ from .methods import get_method
 from .reference import LoopActorCritic
 from ..profiles import PROFILES
 from .learner import Learner, seed_int
-from .train import make_uav_core
+from .train import _save_checkpoint, make_uav_core
 
-__all__ = ["run", "format"]
+__all__ = ["run", "format", "paper_run", "gemm_peak"]
 
 PAPER_EPISODES = 2000
 
@@ -93,6 +101,260 @@ def _measure(method: str, num_envs: int, steady: int) -> dict:
             "evaluations": n_eval, "s_per_evaluation": t_eval, "projected_s": total}
 
 
+@contextlib.contextmanager
+def _phase_clock(lr):
+    """Seconds spent in each part of Algorithm 1 while the block runs (wrappers, restored on exit).
+
+    Parts: ``collect`` (step I), ``acting`` (the networks' forward passes inside it), the kinematic
+    ``guard`` (:func:`reprolib.system.kinematics.project_acceleration`, inside the environment step),
+    ``model_fit`` (II), ``branched_rollouts`` (III), ``ppo_epochs`` (IV); the environment step itself is
+    ``Learner.env_seconds``. With ``flops`` given (a ``FlopCounterMode``), also the matmul FLOPs counted per part.
+    """
+    from . import algorithm
+    from ..system import kinematics
+
+    acc: dict = collections.defaultdict(float)
+    stack: list = []
+    saved = []
+
+    def wrap(mod, name, label):
+        f = getattr(mod, name)
+        saved.append((mod, name, f))
+
+        def timed(*a, **k):
+            stack.append(label)
+            t0 = time.perf_counter()
+            try:
+                return f(*a, **k)
+            finally:
+                acc[label] += time.perf_counter() - t0
+                stack.pop()
+        setattr(mod, name, timed)
+
+    for name, label in (("collect", "collect"), ("fit_model", "model_fit"), ("branch", "branched_rollouts"),
+                        ("ppo_update", "ppo_epochs")):
+        wrap(algorithm, name, label)
+    wrap(kinematics, "project_acceleration", "guard")
+    forward = lr.ac.forward
+
+    def acting(*a, **k):
+        if not stack or stack[-1] != "collect":
+            return forward(*a, **k)
+        t0 = time.perf_counter()
+        try:
+            return forward(*a, **k)
+        finally:
+            acc["acting"] += time.perf_counter() - t0
+    lr.ac.forward = acting
+    try:
+        yield acc
+    finally:
+        del lr.ac.forward
+        for mod, name, f in saved:
+            setattr(mod, name, f)
+
+
+def gemm_peak(min_seconds: float = 0.2) -> float:
+    """FLOP/s of a 512 x 512 float32 matrix product on this thread (the denominator of the FLOP floor)."""
+    g = torch.Generator().manual_seed(0)
+    a, b = torch.randn(512, 512, generator=g), torch.randn(512, 512, generator=g)
+    return 2.0 * 512 ** 3 / best_time(lambda: a @ b, rounds=5, min_seconds=min_seconds)
+
+
+def _count_flops(fn) -> float:
+    """Matrix-product FLOPs (forward and backward) that ``fn()`` executes (``torch.utils.flop_counter``)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as fc:
+        fn()
+    return float(fc.get_total_flops())
+
+
+def _checkpoint_points(prof, iterations: int, epi: int) -> list[int]:
+    """Iterations (1-based, completed) after which ``train`` writes records and a checkpoint."""
+    every = prof.checkpoint_every
+    return [it for it in range(1, iterations + 1)
+            if it == iterations or (every and (it * epi) // every > ((it - 1) * epi) // every)]
+
+
+def _record_writing(lr, prof, iterations: int, epi: int) -> dict:
+    """Time one checkpoint as ``train`` writes it now, and project all of the run's checkpoints.
+
+    A checkpoint's size is dominated by D^E (its rows grow by ``B x steps`` per iteration up to the
+    capacity); the projection scales the measured seconds per byte to each checkpoint's D^E size
+    (an extrapolation: the measured checkpoint is small). The CSV records are small and not included.
+    """
+    t0 = time.perf_counter()
+    sd = lr.state_dict()
+    with tempfile.TemporaryDirectory(prefix="reprolib-bench-") as d:
+        path = pathlib.Path(d) / "checkpoint.pt"
+        _save_checkpoint({"learner": sd}, path)
+        nbytes = path.stat().st_size
+    secs = time.perf_counter() - t0
+    de = sd["DE"]
+    tensors = list(de["data"].values()) + [v for _, v in de["sparse"].values()]
+    de_bytes = sum(t.numel() * t.element_size() for t in tensors)
+    rows = max(int(de["size"]), 1)
+    per_row, fixed = de_bytes / rows, max(nbytes - de_bytes, 0)
+    cap, per_it = lr.cfg.model.capacity, lr.core.batch * lr.steps
+    points = _checkpoint_points(prof, iterations, epi)
+    sizes = [fixed + per_row * min(cap, it * per_it) for it in points]
+    return {"checkpoint_every_episodes": prof.checkpoint_every, "checkpoints": len(points),
+            "measured_bytes": nbytes, "measured_s": secs, "s_per_gb": secs / nbytes * 1e9,
+            "largest_checkpoint_bytes": max(sizes), "projected_bytes": sum(sizes),
+            "projected_s": secs / nbytes * sum(sizes)}
+
+
+def paper_run(steady: int = 2, method: str = "ours-mb", profile: str = "paper", count_flops: bool = True) -> dict:
+    """Breakdown of the ``profile``'s ``method`` run (B = ``Profile.num_envs``) and its FLOP floor.
+
+    Times the first (warm-up) iterations, ``steady`` steady-state iterations part by part
+    (:func:`_phase_clock`), one evaluation episode and one checkpoint; counts the matmul FLOPs of one
+    more steady iteration (untimed; skipped without ``count_flops``); extrapolates everything to the whole
+    run as :func:`_measure` does and adds the projected record writing. The FLOP floor is the run's counted
+    FLOPs at :func:`gemm_peak`.
+    """
+    from ..methods import learner_config
+
+    prof = PROFILES[profile]
+    cfg = apply_overrides(learner_config(method), prof.method_overrides)
+    core, _ = _paper_core(prof.num_envs)
+    steps = prof.steps or core.horizon or 128
+    lr = Learner(cfg, core, seed=0, steps=steps, total_iterations=1)
+    epi = lr.episodes_per_iteration
+    iterations = math.ceil(prof.episodes / epi)
+    lr.total = iterations
+    n_warm = min(iterations, math.ceil(cfg.rollout.warmup_episodes / epi)) if cfg.branched_rollouts else 0
+    t_warm = []
+    for _ in range(n_warm):
+        t0 = time.perf_counter()
+        lr.run_iteration()
+        t_warm.append(time.perf_counter() - t0)
+    parts, totals = collections.defaultdict(list), []
+    for _ in range(steady):
+        e0 = lr.env_seconds
+        with _phase_clock(lr) as acc:
+            t0 = time.perf_counter()
+            lr.run_iteration()
+            total = time.perf_counter() - t0
+        totals.append(total)
+        env = lr.env_seconds - e0
+        p = {"env_step": env, "guard": acc["guard"], "env_other": env - acc["guard"], "acting": acc["acting"],
+             "collect_other": acc["collect"] - env - acc["acting"], "model_fit": acc["model_fit"],
+             "branched_rollouts": acc["branched_rollouts"], "ppo_epochs": acc["ppo_epochs"],
+             "iteration_other": total - acc["collect"] - acc["model_fit"] - acc["branched_rollouts"]
+             - acc["ppo_epochs"]}
+        for k, v in p.items():
+            parts[k].append(v)
+    eval_core, _ = _paper_core(1)
+    t0 = time.perf_counter()
+    lr.evaluate(eval_core, seed=seed_int(0, 2000))
+    t_eval = time.perf_counter() - t0
+    n_eval = sum(1 for it in range(1, iterations + 1) if it == iterations or
+                 (prof.eval_every and (it * epi) // prof.eval_every > ((it - 1) * epi) // prof.eval_every))
+    writing = _record_writing(lr, prof, iterations, epi)
+    tw = float(np.median(t_warm)) if t_warm else 0.0
+    ts = float(np.median(totals))
+    training = n_warm * tw + (iterations - n_warm) * ts + n_eval * t_eval
+    projected = training + writing["projected_s"]
+    breakdown = {k: float(np.median(v)) for k, v in parts.items()}
+    res = {"method": method, "profile": profile, "episodes": prof.episodes, "num_envs": core.batch,
+           "iterations": iterations, "warmup_iterations": n_warm,
+           "steady_iterations_timed": steady, "s_per_warmup_iteration": tw, "s_per_iteration": ts,
+           "s_per_evaluation": t_eval, "evaluations": n_eval,
+           "breakdown_s_per_iteration": breakdown,
+           "breakdown_share": {k: v / ts for k, v in breakdown.items()},
+           "record_writing": writing,
+           "projected_training_s": training, "projected_s": projected}
+    if not count_flops:
+        return res
+    # FLOPs of one steady iteration, split into the part a warm-up iteration also has (no rollouts)
+    branch_flops = []
+    from . import algorithm
+
+    real_branch = algorithm.branch
+
+    def counted_branch(*a, **k):
+        out = []
+        branch_flops.append(_count_flops(lambda: out.append(real_branch(*a, **k))))
+        return out[0]
+    algorithm.branch = counted_branch
+    try:
+        f_steady = _count_flops(lr.run_iteration)
+    finally:
+        algorithm.branch = real_branch
+    f_warm = f_steady - sum(branch_flops)
+    f_eval = _count_flops(lambda: lr.evaluate(eval_core, seed=seed_int(0, 2000)))
+    peak = gemm_peak()
+    flops = n_warm * f_warm + (iterations - n_warm) * f_steady + n_eval * f_eval
+    floor = flops / peak
+    res.update({"flops": {"per_steady_iteration": f_steady, "per_warmup_iteration": f_warm, "per_evaluation": f_eval,
+                          "run": flops,
+                          "counted": "matrix products (forward and backward) of the networks and local models "
+                                     "(torch.utils.flop_counter); the environment's numpy arithmetic and "
+                                     "elementwise tensor ops are not counted"},
+                "gemm_peak_gflops": peak / 1e9, "flop_floor_s": floor,
+                "flop_floor_ratio": projected / floor, "flop_floor_ratio_training_only": training / floor})
+    return res
+
+
+def rate(method: str, profile: str = "paper") -> dict:
+    """Projected seconds per training episode of a ``method`` run of ``profile`` on this machine, now (one
+    steady iteration of :func:`paper_run`, record writing included): the plan's rate where the store has none."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        r = paper_run(1, method=method, profile=profile, count_flops=False)
+    finally:
+        torch.set_num_threads(threads)
+    return {"s_per_episode": r["projected_s"] / r["episodes"], "projected_s": r["projected_s"],
+            "s_per_iteration": r["s_per_iteration"], "measured_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+
+
+_PROBE = """
+import importlib.util, json, sys
+import torch
+torch.set_num_threads(1)
+spec = importlib.util.spec_from_file_location("reprolib.learners._bench_probe", sys.argv[1])
+mod = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(mod)
+import reprolib
+print(json.dumps({"reprolib": reprolib.__file__, **mod.paper_run(int(sys.argv[2]))}))
+"""
+
+
+def _probe(root: str, steady: int) -> dict:
+    """:func:`paper_run` of the ``reprolib`` checkout at ``root``, measured by this file, in a fresh process."""
+    env = {**os.environ, "PYTHONPATH": str(root), "OMP_NUM_THREADS": "1"}
+    out = subprocess.run([sys.executable, "-c", _PROBE, __file__, str(steady)], env=env, cwd=tempfile.gettempdir(),
+                         capture_output=True, text=True, check=False)
+    if out.returncode:
+        raise RuntimeError(f"bench train --baseline: the probe of {root} failed:\n{out.stderr[-2000:]}")
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    if pathlib.Path(res["reprolib"]).resolve().parent.parent != pathlib.Path(root).resolve():
+        raise RuntimeError(f"bench train --baseline: the probe imported {res['reprolib']}, not the checkout {root}")
+    return res
+
+
+def compare(baseline: str, rounds: int = 2, steady: int = 2) -> dict:
+    """Before/after: :func:`paper_run` of the checkout ``baseline`` and of this one, alternating in fresh
+    processes (``rounds`` each, so that a change of machine load hits both), the medians and their ratios."""
+    here = str(pathlib.Path(__file__).resolve().parents[2])
+    runs: dict = {"baseline": [], "current": []}
+    for _ in range(rounds):
+        runs["baseline"].append(_probe(baseline, steady))
+        runs["current"].append(_probe(here, steady))
+    keys = ("projected_s", "projected_training_s", "s_per_iteration", "flop_floor_ratio")
+    med = {side: {k: float(np.median([r[k] for r in rs])) for k in keys} for side, rs in runs.items()}
+    parts = {side: {k: float(np.median([r["breakdown_s_per_iteration"][k] for r in rs]))
+                    for k in rs[0]["breakdown_s_per_iteration"]} for side, rs in runs.items()}
+    writing = {side: float(np.median([r["record_writing"]["projected_s"] for r in rs])) for side, rs in runs.items()}
+    return {"baseline_root": str(baseline), "current_root": here, "rounds": rounds,
+            "median": med, "breakdown_s_per_iteration": parts, "record_writing_projected_s": writing,
+            "speedup": {k: med["baseline"][k] / med["current"][k] for k in keys if k != "flop_floor_ratio"},
+            "runs": runs}
+
+
 def _time_env(core, n: int) -> float:
     rng = np.random.default_rng(0)
     N = core.horizon or 100
@@ -145,8 +407,12 @@ def _matmul_flops(ac: ActorCritic, rows: int) -> float:
                if n.endswith("weight") and p.dim() == 3)
 
 
-def run(quick: bool = False) -> dict:
-    """Measure the training speed figures (JSON-serialisable dict)."""
+def run(quick: bool = False, baseline: str | None = None) -> dict:
+    """Measure the training speed figures (JSON-serialisable dict).
+
+    ``baseline``: a checkout of ``reprolib`` (e.g. ``main`` before a change) measured side by side with this
+    one (:func:`compare`).
+    """
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
@@ -165,8 +431,8 @@ def run(quick: bool = False) -> dict:
                  f"num_envs={B}": _time_env(coreB, 1) / B}
         x_dim = core1.local_obs_dim + (core1.obs_dim - core1.local_obs_dim)
         sp = _speedup(core1.num_agents, int(x_dim), int(core1.act_dim), 0.05 if quick else 0.3)
-        default = proj[f"num_envs={B}"]["projected_s"]
-        return {
+        paper = paper_run(1 if quick else 2)
+        res = {
             "env": env_name, "num_agents": int(core1.num_agents), "horizon": int(core1.horizon or 100),
             "obs_dim": int(core1.obs_dim), "act_dim": int(core1.act_dim), "threads": 1, "quick": bool(quick),
             "paper_num_envs": B,
@@ -175,10 +441,18 @@ def run(quick: bool = False) -> dict:
             "batching_speedup": sp,
             "projection_ours_mb_paper_profile": proj,
             "projected_2000_episodes_s": {k: v["projected_s"] for k, v in proj.items()},
-            "targets": {"speedup_at_rollout_batch": 5.0, "ours_mb_2000_episodes_s": 300.0},
-            "meets_targets": {"speedup": min(sp["act_batch1"]["speedup"], sp["act_batch16"]["speedup"]) >= 5.0,
-                              "projected_time": default <= 300.0},
+            "paper_run_ours_mb": paper,
+            "flop_floor_ratio": paper["flop_floor_ratio"],
+            "targets": {"speedup_at_batch16_and_update": 5.0, "ours_mb_2000_episodes_s": 300.0,
+                        "flop_floor_ratio": 2.0},
+            "meets_targets": {
+                "speedup": min(sp["act_batch16"]["speedup"], sp["update_batch64"]["speedup"]) >= 5.0,
+                "projected_time": paper["projected_s"] <= 300.0,
+                "flop_floor_ratio": paper["flop_floor_ratio"] <= 2.0},
         }
+        if baseline is not None:
+            res["before_after"] = compare(baseline, rounds=1 if quick else 2, steady=1 if quick else 2)
+        return res
     finally:
         torch.set_num_threads(threads)
 
@@ -204,4 +478,24 @@ def format(result: dict) -> str:  # noqa: A001 - name fixed by the CLI interface
                      f"({v['s_per_episode']:.3f} s/episode; {v['warmup_iterations']} warm-up x "
                      f"{v['s_per_warmup_iteration']:.2f} s; {v['evaluations']} evals x {v['s_per_evaluation']:.2f} s)"
                      f" -> {p:.0f} s ({p / 60:.1f} min; target <= 5 min)")
+    pr = result.get("paper_run_ours_mb")
+    if pr:
+        lines.append(f"paper-profile ours-mb run, B = {pr['num_envs']}: {pr['s_per_iteration']:.2f} s per steady "
+                     f"iteration ({pr['iterations']} iterations); where it goes:")
+        for k, v in pr["breakdown_s_per_iteration"].items():
+            lines.append(f"  {k:<18} {v:7.3f} s  {100 * pr['breakdown_share'][k]:5.1f} %")
+        w = pr["record_writing"]
+        lines.append(f"  record writing: {w['checkpoints']} checkpoints (every {w['checkpoint_every_episodes']} episodes), "
+                     f"largest {w['largest_checkpoint_bytes'] / 1e9:.2f} GB, {w['s_per_gb']:.1f} s/GB -> "
+                     f"{w['projected_s']:.0f} s over the run")
+        lines.append(f"  projected run {pr['projected_s']:.0f} s (training {pr['projected_training_s']:.0f} s + records); "
+                     f"FLOP floor {pr['flop_floor_s']:.0f} s ({pr['flops']['run'] / 1e12:.2f} TFLOP at "
+                     f"{pr['gemm_peak_gflops']:.1f} GFLOP/s); flop_floor_ratio {pr['flop_floor_ratio']:.2f} "
+                     f"(training only {pr['flop_floor_ratio_training_only']:.2f}; target <= 2)")
+    ba = result.get("before_after")
+    if ba:
+        lines.append(f"before ({ba['baseline_root']}) / after ({ba['current_root']}), medians of {ba['rounds']} "
+                     "alternating runs each:")
+        for k, v in ba["speedup"].items():
+            lines.append(f"  {k:<22} {ba['median']['baseline'][k]:8.2f} -> {ba['median']['current'][k]:8.2f}  x{v:.2f}")
     return "\n".join(lines)
