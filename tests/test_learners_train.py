@@ -21,7 +21,7 @@ from reprolib.learners.config import RolloutConfig
 from reprolib.learners.methods import METHODS, describe, get_method
 from reprolib.learners.ppo import gae
 from reprolib.learners.rollout import STATE_KEYS
-from reprolib.learners.toy import SwarmEnv
+from reprolib.learners.toy import CueMemoryEnv, SwarmEnv
 from reprolib.learners.algorithm import branch, collect
 from reprolib.learners.train import Learner, train
 from reprolib.learners.vec import GymVecCore, ParallelVecCore, make_core
@@ -555,3 +555,18 @@ def test_buffers_keep_only_what_later_iterations_read():
     assert len(free.DE) == 16 and set(free.DE.iteration[:16].tolist()) == {2}
     # model-based: all of D^E (model fits, anchors), D^M only the window (recent_iterations = 1: nothing)
     assert len(mb.DE) == 3 * 16 and len(mb.DM) == 0
+
+
+def test_single_agent_collection_keeps_the_next_episodes_first_observation():
+    # with U = 1 the network input must not alias the environment's observation array: writing the
+    # final observation of an ended episode into x_next once overwrote the next episode's first one
+    core = make_core(lambda: CueMemoryEnv(2), 3)
+    lr = Learner(get_method("dppo"), core, seed=0, steps=9, total_iterations=1)
+    rows, _ = collect(lr)
+    x, xn, done = rows["x"][0], rows["x_next"][0], rows["done"][0] > 0
+    start = torch.zeros_like(done)
+    start[1:] = done[:-1]
+    start[torch.arange(len(done)) % 9 == 0] = False  # copy boundaries
+    assert start.sum() >= 3
+    assert torch.all(x[start, 0].abs() == 1) and torch.all(x[start, 1] == 0)  # a cue, no query
+    assert torch.all(xn[done, 1] == 1)                                         # the answering step

@@ -120,11 +120,15 @@ class Learner:
         return int(core.local_obs_dim + self.kappa * block)
 
     def make_x(self, obs: np.ndarray, state: np.ndarray | None = None, core=None) -> torch.Tensor:
-        """Network input ``[U, B, x_dim]`` from observations ``[B, U, obs_dim]`` (or the global state of ``core``)."""
+        """Network input ``[U, B, x_dim]`` from observations ``[B, U, obs_dim]`` (or the global state of ``core``).
+
+        Always a copy: with ``U = 1`` the transpose is a view, and the caller writes final observations
+        into the result (an alias would overwrite the next episode's first observation).
+        """
         if self.cfg.actor_input == "global":
             s = (core or self.core).global_state() if state is None else state
-            return torch.as_tensor(np.asarray(s, np.float32)).unsqueeze(0).expand(self.U, -1, -1).contiguous()
-        return torch.as_tensor(np.ascontiguousarray(np.asarray(obs, np.float32)[..., : self.dims.x_dim].transpose(1, 0, 2)))
+            return torch.tensor(np.asarray(s, np.float32)).unsqueeze(0).expand(self.U, -1, -1).contiguous()
+        return torch.tensor(np.asarray(obs, np.float32)[..., : self.dims.x_dim].transpose(1, 0, 2))
 
     def env_action(self, a: torch.Tensor) -> np.ndarray:
         """Network actions ``[U, B, ...]`` -> the core's ``[B, U, ...]`` (box actions clipped to [-1, 1])."""

@@ -1,4 +1,6 @@
-"""A tiny synthetic multi-agent PettingZoo ``ParallelEnv`` with neighbour structure.
+"""Small synthetic test environments: a multi-agent swarm (:class:`SwarmEnv`) and a memory task (:class:`CueMemoryEnv`).
+
+:class:`SwarmEnv` is a tiny PettingZoo ``ParallelEnv`` with neighbour structure.
 
 Used by the learner tests and notebook 06 as a fast stand-in with the same observation layout as the
 UAV env: each agent's observation is its local block followed by ``kappa`` neighbour blocks, nearest
@@ -12,11 +14,12 @@ Local block: ``(p, v, g - p)`` (6 numbers); neighbour block: ``(p_v - p_u, v_v)`
 """
 from __future__ import annotations
 
+import gymnasium
 import numpy as np
 from gymnasium import spaces
 from pettingzoo.utils.env import ParallelEnv
 
-__all__ = ["SwarmEnv"]
+__all__ = ["SwarmEnv", "CueMemoryEnv"]
 
 
 class SwarmEnv(ParallelEnv):
@@ -118,3 +121,43 @@ class SwarmEnv(ParallelEnv):
         if trunc:
             self.agents = []
         return obs, rewards, terms, truncs, infos
+
+
+class CueMemoryEnv(gymnasium.Env):
+    """A memory task: answer at step ``delay`` with the sign of a cue shown only at step 0.
+
+    Observation ``(cue, query, noise)``: ``cue = +-1`` at step 0 and 0 afterwards, ``query = 1`` at the
+    answering step ``delay`` and 0 before, ``noise ~ N(0, 1)`` at every step (a distractor). Actions
+    ``Discrete(2)``; the reward is 0 before the answer and ``+1`` (action = cue bit) or ``-1`` at step
+    ``delay``, which terminates the episode. A memoryless policy returns 0 on average, a policy that
+    carries the cue for ``delay`` steps returns 1. Used to check that recurrent training learns memory
+    (paper/errata/learner-recurrent-training.toml).
+
+    Parameters
+    ----------
+    delay : int
+        Steps between the cue and the answer (``k >= 1``).
+    """
+
+    observation_space = spaces.Box(-np.inf, np.inf, (3,), np.float32)
+    action_space = spaces.Discrete(2)
+
+    def __init__(self, delay: int = 6):
+        if delay < 1:
+            raise ValueError(f"delay={delay}; must be >= 1")
+        self.delay, self.t, self.cue = int(delay), 0, 0
+
+    def _obs(self) -> np.ndarray:
+        return np.array([(2 * self.cue - 1) if self.t == 0 else 0.0, float(self.t == self.delay),
+                         self.np_random.normal()], np.float32)
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t, self.cue = 0, int(self.np_random.integers(2))
+        return self._obs(), {}
+
+    def step(self, action):
+        if self.t < self.delay:
+            self.t += 1
+            return self._obs(), 0.0, False, False, {}
+        return self._obs(), 1.0 if int(action) == self.cue else -1.0, True, False, {}
