@@ -515,9 +515,11 @@ def _update_shape(method: str, **over) -> tuple[int, list[int]]:
 @pytest.mark.parametrize("mf, mb", TWINS)
 def test_twins_take_the_same_optimiser_steps(mf, mb):
     # 16 fresh real rows per agent, minibatch 8 (4 real + 4 model rows for -mb), 2 epochs (smoke): 2 x 2 steps
-    n_mf, s_mf = _update_shape(mf, ppo__epochs=2)
-    n_mb, s_mb = _update_shape(mb, ppo__epochs=2)
+    n_mf, s_mf = _update_shape(mf, ppo__epochs=2, ppo__chunk_len=1)
+    n_mb, s_mb = _update_shape(mb, ppo__epochs=2, ppo__chunk_len=1)
     assert n_mf == n_mb == 2 * 2 and s_mf == s_mb == [8] * 4
+    # truncated BPTT over chunks of 4 steps: the same optimiser steps
+    assert _update_shape(mf, ppo__epochs=2, ppo__chunk_len=4)[0] == _update_shape(mb, ppo__epochs=2, ppo__chunk_len=4)[0] == 4
     # the earlier reading: every epoch passes all real rows, so the -mb twin took twice the steps
     assert _update_shape(mb, ppo__epochs=2, ppo__mixed_minibatches="all-real-rows")[0] == 2 * 4
 

@@ -5,8 +5,10 @@ rows while updating). Actor and critic have disjoint parameters (theta_u, phi_u)
 of the method's communication scheme (``reprolib.learners.nets``).
 
 Recurrence in minibatches: every stored transition carries the LSTM states (and ``pi[n-1]``) that
-were current when it was generated; an update re-runs one LSTM step from them with the current
-weights (truncated back-propagation of length one; paper/errata/learner-lstm-minibatch.toml).
+were current when it was generated. An update either re-runs one LSTM step from them with the current
+weights (``PPOConfig.chunk_len = 1``), or runs chunks of consecutive steps from the state stored at
+each chunk's first row and back-propagates through the chunk (truncated BPTT,
+:meth:`ActorCritic.evaluate_sequence`; paper/errata/learner-recurrent-training.toml).
 """
 from __future__ import annotations
 
@@ -19,7 +21,13 @@ from .config import MethodConfig
 from .nets import StackedLinear, Trunk, TrunkSpec
 from .ppo import categorical_logp_entropy, gaussian_logp_entropy
 
-__all__ = ["Dims", "RunningMoments", "ActorCritic", "reset_rows"]
+__all__ = ["Dims", "RunningMoments", "ActorCritic", "reset_rows", "CARRIED_KEYS"]
+
+#: State fields a sequence forward carries from step to step, with their gradient: the agent's own
+#: actor and critic LSTM states. The others are read from the stored rows at every step: ``pi[n-1]`` of
+#: Eq. (52) (back-propagating through the previous policy output slowed learning on the toy tasks;
+#: paper/errata/learner-recurrent-training.toml), messages of other agents, the previous joint action.
+CARRIED_KEYS = ("ah", "ac", "ch", "cc")
 
 
 @dataclass(frozen=True)
@@ -210,7 +218,8 @@ class ActorCritic(nn.Module):
         return value, new
 
     def forward(self, x: torch.Tensor, st: dict[str, torch.Tensor], *, action=None, gate=None,
-                generator: torch.Generator | None = None, deterministic: bool = False) -> dict:
+                generator: torch.Generator | None = None, deterministic: bool = False,
+                detach_state: bool = True) -> dict:
         """Evaluate (``action`` given) or act (sample with ``generator``, or the mode if ``deterministic``).
 
         Parameters
@@ -219,6 +228,9 @@ class ActorCritic(nn.Module):
             Raw network input (normalised here with the running statistics).
         st : dict
             Recurrent state and previous-step features (``initial_state`` layout).
+        detach_state : bool
+            False: the returned state keeps its graph in the :data:`CARRIED_KEYS` fields (for
+            back-propagation through time); True: all of it is detached.
 
         Returns
         -------
@@ -263,9 +275,10 @@ class ActorCritic(nn.Module):
         ja_cur = self.joint_action(action) if self.central and self.critic_action == "current" else None
         value, cst = self._critic(xn, st, ja_cur)
         out.update(action=action, logp=logp, entropy=ent, value=value, pi=pi_feat)
-        new = {"pi": pi_feat.detach()}
+        keep = (lambda t: t.detach()) if detach_state else (lambda t: t)  # noqa: E731
+        new = {"pi": keep(pi_feat)}
         if self.cfg.net.trunk == "lstm":
-            new.update(ah=ast[0].detach(), ac=ast[1].detach(), ch=cst[0].detach(), cc=cst[1].detach())
+            new.update(ah=keep(ast[0]), ac=keep(ast[1]), ch=keep(cst[0]), cc=keep(cst[1]))
         if self.cfg.gate:
             g = gate.to(torch.float32)
             h = ast[0].detach()
@@ -277,6 +290,46 @@ class ActorCritic(nn.Module):
             new["ja"] = self.joint_action(action)
         out["state"] = new
         return out
+
+    def evaluate_sequence(self, x: torch.Tensor, stored: dict[str, torch.Tensor], action: torch.Tensor,
+                          reset: torch.Tensor, gate: torch.Tensor | None = None) -> dict:
+        """Re-evaluate chunks of consecutive steps with back-propagation through time.
+
+        Step 0 of every chunk starts from the state stored with its first row; step ``l > 0`` carries
+        the :data:`CARRIED_KEYS` state (with its graph) from step ``l - 1``, except where ``reset`` is
+        set (an episode began: the stored, zeroed state is used, as during collection). The other
+        state fields come from the stored rows at every step.
+
+        Parameters
+        ----------
+        x : Tensor [U, n, L, x_dim]
+            Raw inputs of ``n`` chunks of ``L`` steps per agent.
+        stored : dict of Tensor [U, n, L, ...]
+            State fields stored with every row.
+        action : Tensor [U, n, L, ...]
+            Actions taken (and ``gate`` actions, if the method has a gate).
+        reset : Tensor [n, L] or [U, n, L], bool
+            Where the stored state replaces the carried one (ignored at ``l = 0``).
+
+        Returns
+        -------
+        dict with ``logp``, ``entropy``, ``value`` : Tensor [U, n, L]
+        """
+        L = x.shape[2]
+        reset = reset.expand(x.shape[:3]) if reset.dim() == 3 else reset.unsqueeze(0).expand(x.shape[:3])
+        carried: dict[str, torch.Tensor] = {}
+        outs = []
+        for t in range(L):
+            st = {k: v[:, :, t] for k, v in stored.items()}
+            if t > 0:
+                r = reset[:, :, t]
+                for k, v in carried.items():
+                    st[k] = torch.where(r.view(*r.shape, *([1] * (v.dim() - 2))), st[k], v)
+            out = self(x[:, :, t], st, action=action[:, :, t], gate=None if gate is None else gate[:, :, t],
+                       detach_state=False)
+            carried = {k: out["state"][k] for k in CARRIED_KEYS if k in out["state"] and k in stored}
+            outs.append(out)
+        return {k: torch.stack([o[k] for o in outs], dim=2) for k in ("logp", "entropy", "value")}
 
     @torch.no_grad()
     def value_only(self, x: torch.Tensor, st: dict[str, torch.Tensor]) -> torch.Tensor:

@@ -26,7 +26,7 @@ from .agent import reset_rows
 from .buffers import FifoBuffer
 from .learner import seed_int
 from .nets import clip_grad_norm_per_group_
-from .ppo import approx_kl, gae, policy_loss, value_loss
+from .ppo import approx_kl, gae, masked_mean, policy_loss, value_loss
 from .rollout import STATE_KEYS, branched_rollout
 
 __all__ = ["run_iteration", "collect", "fit_model", "branch", "ppo_update"]
@@ -84,7 +84,7 @@ def collect(lr) -> tuple[dict, dict]:
     terms, boots = [], []  # per step: termination flag [U, B] and V(final_obs) at truncations [U, B]
     info_sums: dict[str, float] = {}
     completed = []
-    for _ in range(S):
+    for step in range(S):
         x = lr.make_x(obs)
         out = lr.ac(x, st, generator=lr.gens["act"])
         t_env = time.perf_counter()
@@ -109,6 +109,7 @@ def collect(lr) -> tuple[dict, dict]:
                "r": torch.as_tensor(np.asarray(r, np.float32)).T.contiguous(),
                "done": done_t.to(torch.float32).expand(U, B).contiguous(),
                "x_next": x_next, "next_valid": next_valid, "slot": slot.clone(),
+               "t": torch.full((U, B), float(step)),  # step within this iteration: sequence chunks
                **{k: st[k] for k in STATE_KEYS if k in st}}
         if "gate" in out:
             row["g"] = out["gate"]
@@ -252,7 +253,7 @@ def branch(lr, n_real: int) -> int:
                             gamma=lr.cfg.ppo.gamma, lam=lr.cfg.ppo.gae_lambda,
                             generator=lr.gens["rollout"], horizon=lr.core.horizon,
                             bootstrap_branch_end=rc.bootstrap_branch_end, reward_scale=lr.reward_scale())
-    keep = ["x", "a", "logp", "value", "adv", "ret"] + [k for k in STATE_KEYS if k in rows] + \
+    keep = ["x", "a", "logp", "value", "adv", "ret", "t"] + [k for k in STATE_KEYS if k in rows] + \
            (["g"] if "g" in rows else [])
     lr.DM.push({k: rows[k] for k in keep}, lr.iteration)
     return rows["x"].shape[1]
@@ -264,8 +265,84 @@ def _rows(buf: FifoBuffer, pos: torch.Tensor, idx: torch.Tensor, keys) -> dict:
     return buf.gather(pos[idx], keys)
 
 
+def _step_minibatches(lr, real_pos, model_pos, mb_real: int, mb_model: int, n_mb: int, keys):
+    """One-step reading (``chunk_len = 1``): shuffled rows, one LSTM step from each row's stored state.
+
+    Yields ``(rows, forward output, None)`` per optimiser step; each agent draws its own rows.
+    """
+    U, g = lr.U, lr.gens["ppo"]
+    nr, nm = len(real_pos), len(model_pos)
+    for _ in range(lr.cfg.ppo.epochs):
+        perm_r = torch.argsort(torch.rand(U, nr, generator=g), dim=1)
+        perm_m = torch.argsort(torch.rand(U, nm, generator=g), dim=1) if mb_model else None
+        for j in range(n_mb):
+            ir = perm_r[:, (j * mb_real + torch.arange(mb_real)) % nr]
+            b = _rows(lr.DE, real_pos, ir, keys)
+            if mb_model:
+                im = perm_m[:, (j * mb_model + torch.arange(mb_model)) % nm]
+                bm = _rows(lr.DM, model_pos, im, keys)
+                b = {k: torch.cat((b[k], bm[k]), dim=1) for k in keys}
+            st = {k: b[k] for k in STATE_KEYS if k in b}
+            yield b, lr.ac(b["x"], st, action=b["a"], gate=b.get("g")), None
+
+
+def _chunk_rows(buf: FifoBuffer, idx: torch.Tensor, mask: torch.Tensor, sel: torch.Tensor, keys, resets: bool):
+    """Rows ``[U, k, L, ...]`` of the chunks ``sel`` ``[U, k]`` (per agent), their mask and reset flags."""
+    U, k = sel.shape
+    L = idx.shape[1]
+    b = buf.gather(idx[sel].reshape(U, k * L), list(keys) + (["done"] if resets else []))
+    b = {f: v.reshape(U, k, L, *v.shape[2:]) for f, v in b.items()}
+    reset = torch.zeros(U, k, L, dtype=torch.bool)
+    if resets:  # an episode began at step l: the previous row was done
+        reset[..., 1:] = b.pop("done")[..., :-1] > 0
+    return b, mask[sel], reset
+
+
+def _chunk_minibatches(lr, lo: int, mb_real: int, mb_model: int, n_mb: int, keys):
+    """Truncated BPTT (``chunk_len = L > 1``): minibatches of chunks of ``L`` consecutive steps.
+
+    Real chunks come from the collected trajectories, model chunks from the branches; each agent draws
+    ``max(1, mb // L)`` chunks of each kind. Yields ``(rows [U, n], forward output, mask [U, n])``.
+    """
+    U, g, L = lr.U, lr.gens["ppo"], lr.cfg.ppo.chunk_len
+    real = lr.DE.chunks(lo, L)
+    model = lr.DM.chunks(lo, L) if mb_model else None
+    # chunks per minibatch: about mb rows of each kind (chunks can be shorter than L: episode or branch ends)
+    per = lambda c, mb: max(1, round(mb * len(c[1]) / max(float(c[1].sum()), 1.0)))  # noqa: E731
+    kr, km = per(real, mb_real), (per(model, mb_model) if mb_model else 0)
+    for _ in range(lr.cfg.ppo.epochs):
+        perm_r = torch.argsort(torch.rand(U, len(real[0]), generator=g), dim=1)
+        perm_m = torch.argsort(torch.rand(U, len(model[0]), generator=g), dim=1) if mb_model else None
+        for j in range(n_mb):
+            parts = [_chunk_rows(lr.DE, *real, perm_r[:, (j * kr + torch.arange(kr)) % len(real[0])], keys, True)]
+            if mb_model:
+                parts.append(_chunk_rows(lr.DM, *model, perm_m[:, (j * km + torch.arange(km)) % len(model[0])],
+                                         keys, False))
+            b = {f: torch.cat([q[0][f] for q in parts], dim=1) for f in keys}
+            mask = torch.cat([q[1] for q in parts], dim=1)
+            reset = torch.cat([q[2] for q in parts], dim=1)
+            out = lr.ac.evaluate_sequence(b["x"], {k: b[k] for k in STATE_KEYS if k in b}, b["a"], reset,
+                                          gate=b.get("g"))
+            flat = lambda v: v.reshape(U, v.shape[1] * v.shape[2], *v.shape[3:])  # noqa: E731
+            yield {f: flat(v) for f, v in b.items()}, {f: flat(v) for f, v in out.items()}, flat(mask)
+
+
+def _normalise(adv: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    """Advantages standardised per agent over the minibatch (its real rows, where a mask is given)."""
+    if mask is None:
+        return (adv - adv.mean(1, keepdim=True)) / (adv.std(1, keepdim=True) + 1e-8)
+    n = mask.sum(1, keepdim=True)
+    mean = (adv * mask).sum(1, keepdim=True) / n
+    std = torch.sqrt(((adv - mean) ** 2 * mask).sum(1, keepdim=True) / (n - 1).clamp(min=1.0))
+    return (adv - mean) / (std + 1e-8)
+
+
 def ppo_update(lr) -> dict:
-    """PPO epochs over the freshest real rows mixed with the freshest model rows."""
+    """PPO epochs over the freshest real rows mixed with the freshest model rows.
+
+    Minibatches are shuffled single rows (``PPOConfig.chunk_len = 1``, or an MLP trunk) or chunks of
+    consecutive steps trained by truncated BPTT (``chunk_len > 1``, LSTM trunks).
+    """
     p, U = lr.cfg.ppo, lr.U
     lo = lr.iteration - p.recent_iterations + 1
     real_pos = lr.DE.positions(lo)
@@ -278,48 +355,38 @@ def ppo_update(lr) -> dict:
     if p.anneal_lr:
         for grp in lr.opt.param_groups:
             grp["lr"] = p.lr * (1.0 - lr.iteration / max(lr.total, 1))
-    g = lr.gens["ppo"]
     nr, nm = len(real_pos), len(model_pos)
     if nr == 0:
         raise RuntimeError(f"no real rows from iteration >= {lo} in D^E: push this iteration's data first")
     # optimiser steps per epoch: the same for a method and its -mb twin ("equal-steps"), or one pass
     # over the fresh real rows, which takes 1 / (1 - f) times more steps when minibatches are mixed
     n_mb = math.ceil(nr / (p.minibatch if p.mixed_minibatches == "equal-steps" else mb_real))
+    if p.chunk_len > 1 and lr.cfg.net.trunk == "lstm":
+        batches = _chunk_minibatches(lr, lo, mb_real, mb_model, n_mb, keys)
+    else:
+        batches = _step_minibatches(lr, real_pos, model_pos, mb_real, mb_model, n_mb, keys)
     agent_params, shared_params = lr.ac.agent_parameters(), lr.ac.shared_parameters()
     acc = {k: torch.zeros(U) for k in ("policy_loss", "value_loss", "entropy", "approx_kl", "clipfrac", "grad_norm")}
     count = 0
-    for _ in range(p.epochs):
-        perm_r = torch.argsort(torch.rand(U, nr, generator=g), dim=1)
-        perm_m = torch.argsort(torch.rand(U, nm, generator=g), dim=1) if use_model else None
-        for j in range(n_mb):
-            ir = perm_r[:, (j * mb_real + torch.arange(mb_real)) % nr]
-            b = _rows(lr.DE, real_pos, ir, keys)
-            if use_model:
-                im = perm_m[:, (j * mb_model + torch.arange(mb_model)) % nm]
-                bm = _rows(lr.DM, model_pos, im, keys)
-                b = {k: torch.cat((b[k], bm[k]), dim=1) for k in keys}
-            st = {k: b[k] for k in STATE_KEYS if k in b}
-            out = lr.ac(b["x"], st, action=b["a"], gate=b.get("g"))
-            adv = b["adv"]
-            if p.norm_adv:
-                adv = (adv - adv.mean(1, keepdim=True)) / (adv.std(1, keepdim=True) + 1e-8)
-            pl, clipfrac = policy_loss(out["logp"], b["logp"], adv, p.clip)
-            vl = value_loss(out["value"], b["ret"], b["value"], p.clip if p.clip_vloss else None,
-                            p.value_loss_scale)
-            ent = out["entropy"].mean(-1)
-            loss = (pl - p.ent_coef * ent + p.vf_coef * vl).sum()  # per-agent losses summed
-            lr.opt.zero_grad(set_to_none=True)
-            loss.backward()
-            gn = clip_grad_norm_per_group_(agent_params, p.max_grad_norm)
-            if shared_params:
-                torch.nn.utils.clip_grad_norm_(shared_params, p.max_grad_norm)
-            lr.opt.step()
-            with torch.no_grad():
-                for k, v in (("policy_loss", pl), ("value_loss", vl), ("entropy", ent),
-                             ("approx_kl", approx_kl(out["logp"], b["logp"])), ("clipfrac", clipfrac),
-                             ("grad_norm", gn)):
-                    acc[k] += v.detach()
-            count += 1
+    for b, out, mask in batches:
+        adv = _normalise(b["adv"], mask) if p.norm_adv else b["adv"]
+        pl, clipfrac = policy_loss(out["logp"], b["logp"], adv, p.clip, mask)
+        vl = value_loss(out["value"], b["ret"], b["value"], p.clip if p.clip_vloss else None,
+                        p.value_loss_scale, mask)
+        ent = masked_mean(out["entropy"], mask)
+        loss = (pl - p.ent_coef * ent + p.vf_coef * vl).sum()  # per-agent losses summed
+        lr.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        gn = clip_grad_norm_per_group_(agent_params, p.max_grad_norm)
+        if shared_params:
+            torch.nn.utils.clip_grad_norm_(shared_params, p.max_grad_norm)
+        lr.opt.step()
+        with torch.no_grad():
+            for k, v in (("policy_loss", pl), ("value_loss", vl), ("entropy", ent),
+                         ("approx_kl", approx_kl(out["logp"], b["logp"], mask)), ("clipfrac", clipfrac),
+                         ("grad_norm", gn)):
+                acc[k] += v.detach()
+        count += 1
     res = {k: (v / max(count, 1)).tolist() for k, v in acc.items()}
     res["total_loss"] = [a + b for a, b in zip(res["policy_loss"], res["value_loss"])]
     res["model_rows_used"] = nm if use_model else 0

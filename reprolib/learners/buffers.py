@@ -103,6 +103,37 @@ class FifoBuffer:
         idx = torch.randint(0, self.size, (n,) if shared else (self.U, n), generator=generator)
         return self.gather(idx, fields)
 
+    def chunks(self, min_iteration: int, length: int, step_field: str = "t") -> tuple[torch.Tensor, torch.Tensor]:
+        """Chunks of up to ``length`` consecutive steps among the rows of iterations ``>= min_iteration``.
+
+        A *segment* is a run of rows pushed one after another whose ``step_field`` (the step index within
+        a collected trajectory, or within a branch; equal for all agents) counts up by one within one
+        iteration. Segments are cut where the step index is a multiple of ``length``, so every chunk
+        holds at most ``length`` steps; shorter chunks are padded.
+
+        Returns
+        -------
+        (idx, mask) : Tensor [n, length] each
+            Storage positions of the chunks' rows (the padding repeats the chunk's first row) and 1 on
+            real rows, 0 on padding.
+        """
+        pos = self.chronological()
+        pos = pos[self.iteration[pos] >= min_iteration]
+        if len(pos) == 0:
+            return torch.zeros(0, length, dtype=torch.int64), torch.zeros(0, length)
+        t = self.data[step_field][0, pos].round().long()
+        it = self.iteration[pos]
+        start = torch.ones(len(pos), dtype=torch.bool)
+        start[1:] = (t[1:] % length == 0) | (t[1:] != t[:-1] + 1) | (it[1:] != it[:-1])
+        first = torch.nonzero(start).flatten()
+        chunk = torch.cumsum(start.long(), 0) - 1
+        offset = torch.arange(len(pos)) - first[chunk]
+        idx = pos[first].unsqueeze(1).repeat(1, length)
+        idx[chunk, offset] = pos
+        mask = torch.zeros(len(first), length)
+        mask[chunk, offset] = 1.0
+        return idx, mask
+
     def chronological(self) -> torch.Tensor:
         """Storage positions of the valid rows, oldest first."""
         if self.size < self.capacity or self._alloc < self.capacity:

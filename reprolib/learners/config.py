@@ -63,6 +63,12 @@ class PPOConfig:
         reads a ``1 - f`` share of the real rows). ``"all-real-rows"``: every epoch passes every fresh
         real row, ``ceil(n_real / (minibatch (1 - f)))`` steps: 1 / (1 - f) = 2x as many as the twin
         (paper/errata/learner-mixed-minibatch-steps.toml).
+    chunk_len : int
+        Recurrent training (paper/errata/learner-recurrent-training.toml). ``L > 1``: minibatches are
+        chunks of ``L`` consecutive steps of one trajectory (or one branch), each starting from the LSTM
+        state stored with its first row, and the loss back-propagates through the chunk (truncated
+        BPTT); a minibatch holds about ``minibatch`` rows as whole chunks. ``1`` (default): shuffled
+        single steps, one LSTM step from each row's stored state (no gradient through time).
     """
 
     clip: float = 0.2
@@ -82,9 +88,12 @@ class PPOConfig:
     recent_iterations: int = 1
     bootstrap_truncation: bool = True
     mixed_minibatches: str = "equal-steps"
+    chunk_len: int = 1
 
     def __post_init__(self):
         c = "PPOConfig"
+        _check(not isinstance(self.chunk_len, bool) and isinstance(self.chunk_len, int) and self.chunk_len >= 1,
+               c, "chunk_len", self.chunk_len, "an integer >= 1")
         _check(self.mixed_minibatches in ("equal-steps", "all-real-rows"), c, "mixed_minibatches",
                self.mixed_minibatches, "'equal-steps', 'all-real-rows'")
         _check(0 < self.clip < 1, c, "clip", self.clip, "0 < clip < 1")

@@ -19,7 +19,7 @@ from .model import LocalModel
 __all__ = ["Learner", "STREAMS", "seed_int", "make_adam"]
 
 #: D^E fields only the PPO update reads (rows of older iterations are never read for them again).
-UPDATE_ONLY_FIELDS = ("logp", "value", "adv", "ret", "done", "g")
+UPDATE_ONLY_FIELDS = ("logp", "value", "adv", "ret", "done", "g", "t")
 
 #: Independent random streams of a run (all derived from its seed).
 STREAMS = {"init": 1, "model_init": 2, "act": 3, "model": 4, "rollout": 5, "ppo": 6}

@@ -12,8 +12,18 @@ import math
 
 import torch
 
-__all__ = ["td_residual", "gae", "policy_loss", "value_loss", "approx_kl",
+__all__ = ["td_residual", "gae", "policy_loss", "value_loss", "approx_kl", "masked_mean",
            "gaussian_logp_entropy", "categorical_logp_entropy"]
+
+
+def masked_mean(v, mask=None):
+    """Mean over the last axis, of the entries where ``mask`` is 1 (all entries if ``mask`` is None).
+
+    Sequence minibatches pad chunks shorter than the chunk length; the padding has ``mask = 0``.
+    """
+    if mask is None:
+        return v.mean(-1)
+    return (v * mask).sum(-1) / mask.sum(-1).clamp(min=1.0)
 
 
 def td_residual(reward, value, next_value, done, gamma: float):
@@ -54,30 +64,31 @@ def gae(reward, value, next_value, done, gamma: float, lam: float, terminated=No
     return adv, adv + value
 
 
-def policy_loss(logp, logp_old, adv, clip: float):
+def policy_loss(logp, logp_old, adv, clip: float, mask=None):
     """Clipped surrogate ``mean(max(-rho A, -clip(rho, 1-e, 1+e) A))`` over the last axis.
 
-    Returns the per-leading-index loss (e.g. ``[U]``) and the clip fraction.
+    Returns the per-leading-index loss (e.g. ``[U]``) and the clip fraction (means over the entries
+    with ``mask = 1``, see :func:`masked_mean`).
     """
     ratio = torch.exp(logp - logp_old)
-    loss = torch.maximum(-adv * ratio, -adv * torch.clamp(ratio, 1.0 - clip, 1.0 + clip)).mean(-1)
-    clipfrac = ((ratio - 1.0).abs() > clip).float().mean(-1)
+    loss = masked_mean(torch.maximum(-adv * ratio, -adv * torch.clamp(ratio, 1.0 - clip, 1.0 + clip)), mask)
+    clipfrac = masked_mean(((ratio - 1.0).abs() > clip).float(), mask)
     return loss, clipfrac
 
 
-def value_loss(value, ret, value_old=None, clip: float | None = None, scale: float = 1.0):
+def value_loss(value, ret, value_old=None, clip: float | None = None, scale: float = 1.0, mask=None):
     """Eq. (61) ``scale * mean (V - R)^2`` (CleanRL's clipped variant when ``clip`` is given)."""
     err = (value - ret) ** 2
     if clip is not None:
         v_clipped = value_old + torch.clamp(value - value_old, -clip, clip)
         err = torch.maximum(err, (v_clipped - ret) ** 2)
-    return scale * err.mean(-1)
+    return scale * masked_mean(err, mask)
 
 
-def approx_kl(logp, logp_old):
+def approx_kl(logp, logp_old, mask=None):
     """Low-variance KL(old || new) estimator ``mean((rho - 1) - log rho)`` (Schulman; CleanRL)."""
     logratio = logp - logp_old
-    return ((torch.exp(logratio) - 1.0) - logratio).mean(-1)
+    return masked_mean((torch.exp(logratio) - 1.0) - logratio, mask)
 
 
 _LOG_2PI = math.log(2.0 * math.pi)
