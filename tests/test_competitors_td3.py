@@ -174,6 +174,17 @@ def test_killed_run_resumes_to_the_same_records(tmp_path, monkeypatch):
         assert resumed.__getattribute__(t).equals(whole.__getattribute__(t)), t
 
 
+def test_open_ended_env_episodes_run_across_iterations():
+    """On an env without a horizon (Pendulum-v1: 200-step time limit) episodes continue across the
+    128-step iterations, as the learners': 4 iterations = 512 steps complete 2 whole episodes."""
+    gym = pytest.importorskip("gymnasium")
+    rec = matd3.train("matd3", env_fn=lambda: gym.make("Pendulum-v1"), profile="smoke", seed=0,
+                      profile_overrides={"episodes": 4, "eval_every": 0},
+                      method_overrides={"hidden": (8,), "learning_starts": 10_000})
+    assert rec.episodes["episodes_completed"].tolist() == [0, 1, 0, 1]
+    assert rec.episodes["return"].notna().sum() == 2 and rec.episodes["return"].max() < 0
+
+
 @pytest.mark.slow
 def test_td3_learns_pendulum_to_the_published_td3_return():
     """TD3 on Gymnasium Pendulum-v1 with the RL Zoo's TD3 settings reaches the published TD3 return.

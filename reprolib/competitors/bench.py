@@ -2,9 +2,12 @@
 
 Times each block of :mod:`reprolib.competitors.blocks` (cvxpy model building + solve + the scorer's
 acceptance check) from the solvers' starting point, and one iteration of each solver: a Qin BCD cycle
-(time shares + RIS + trajectory) and a Song SCA iteration (RIS + trajectory). Timings are measured side
-by side in one process (best of ``rounds``); per slot = per call / N. The numbers depend on the machine;
-compare the ratios.
+(time shares + RIS + trajectory) and a Song SCA iteration (RIS + trajectory); per slot = per call / N.
+For the learned competitors: DRL-SCA's per-slot inner solver (:class:`~reprolib.competitors.drl_sca.SlotSolver`,
+one call plans one slot of every copy; for 1 copy and for ``PAPER_NUM_ENVS`` copies), and one TD3 gradient
+update of MATD3 (U actors, 2U critics) and of DRL-SCA (one agent) at the paper's sizes. Timings are
+measured side by side in one process (best of ``rounds``). The numbers depend on the machine; compare the
+ratios.
 """
 from __future__ import annotations
 
@@ -12,6 +15,10 @@ import platform
 import time
 import warnings
 
+import numpy as np
+import torch
+
+from ..profiles import PAPER_NUM_ENVS
 from ..scenario import Scenario
 from . import blocks
 
@@ -42,10 +49,49 @@ def run(quick: bool = False) -> dict:
     times["qin_bcd_cycle"] = times["time_shares"] + times["ris"] + times["trajectory_step"]
     times["song_sca_iteration"] = times["ris"] + times["trajectory_step"]
     n = scn.num_slots
+    learned = _learned(scn, rounds)
     return {"scenario": {"U": scn.num_uavs, "K": scn.num_ues, "N": n, "M": scn.num_ris},
             "seconds_per_call": times, "seconds_per_slot": {k: v / n for k, v in times.items()},
             "ratio_qin_cycle_over_song_iteration": times["qin_bcd_cycle"] / times["song_sca_iteration"],
-            "rounds": rounds, "machine": platform.processor() or platform.machine()}
+            "learned": learned, "rounds": rounds, "machine": platform.processor() or platform.machine()}
+
+
+def _learned(scn: Scenario, rounds: int) -> dict:
+    """Seconds of DRL-SCA's slot solver per call (1 and PAPER_NUM_ENVS copies) and of one TD3 update."""
+    from ..env.core import UavMecCore
+    from .drl_sca import SlotSolver, reference_lambda
+    from .td3 import TD3, TD3Config, Replay
+
+    out = {}
+    lam = reference_lambda(scn)
+    rng = np.random.default_rng(0)
+    for b in (1, PAPER_NUM_ENVS):
+        core = UavMecCore(scenario=scn, batch=b, seed=0)
+        solver = SlotSolver(core, lam)
+        accel = rng.uniform(-1, 1, (b, scn.num_uavs, 3)) * scn.a_max
+        solver.plan(core, accel)  # compile once (cvxpy parameters), as in a run
+        out[f"drl_sca_slot_{b}_copies"] = _best(lambda: solver.plan(core, accel), rounds)
+    core = UavMecCore(scenario=scn, batch=1, seed=0)
+    cfg = TD3Config()
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as in a run
+    try:
+        for name, (agents, x_dim, act) in {"matd3": (scn.num_uavs, core.local_obs_dim, core.act_dim),
+                                           "drl_sca": (1, core.state_dim, 3 * scn.num_uavs)}.items():
+            agent = TD3(agents, x_dim, core.state_dim, act, cfg, seed=0)
+            shapes = {"x": (agents, x_dim), "z": (core.state_dim,), "a": (agents, act), "r": (agents,),
+                      "x2": (agents, x_dim), "z2": (core.state_dim,), "term": ()}
+            replay = Replay(cfg.batch_size, shapes, seed=0)
+            replay.push({k: rng.standard_normal((cfg.batch_size, *v)).astype(np.float32) for k, v in shapes.items()})
+            agent.update(replay.sample(cfg.batch_size))
+            # two updates: one critic-only and one with the delayed actor step (policy_delay = 2)
+            out[f"td3_update_{name}"] = _best(lambda: [agent.update(replay.sample(cfg.batch_size)) for _ in range(2)],
+                                              rounds) / 2
+    finally:
+        torch.set_num_threads(threads)
+    step = _best(lambda: core.step(np.zeros((1, scn.num_uavs, core.act_dim))), rounds)
+    out["env_step_1_copy"] = step
+    return out
 
 
 def format(result: dict) -> str:  # noqa: A001 - name fixed by the CLI interface
@@ -55,4 +101,11 @@ def format(result: dict) -> str:  # noqa: A001 - name fixed by the CLI interface
     for k, v in result["seconds_per_call"].items():
         lines.append(f"  {k:<20} {v:8.3f} s per call   {1e3 * result['seconds_per_slot'][k]:8.2f} ms per slot")
     lines.append(f"  Qin BCD cycle / Song SCA iteration: {result['ratio_qin_cycle_over_song_iteration']:.2f}x")
+    lr = result.get("learned", {})
+    if lr:
+        lines.append("learned competitors (per call; one call = one slot of every copy, or one gradient update):")
+        for k, v in lr.items():
+            lines.append(f"  {k:<24} {1e3 * v:8.2f} ms")
+        lines.append(f"  DRL-SCA slot solver / env step (1 copy): {lr['drl_sca_slot_1_copies'] / lr['env_step_1_copy']:.1f}x;"
+                     f" MATD3 update / DRL-SCA update: {lr['td3_update_matd3'] / lr['td3_update_drl_sca']:.1f}x")
     return "\n".join(lines)

@@ -26,6 +26,7 @@ from __future__ import annotations
 import json
 import math
 import pathlib
+import pickle
 import time
 from dataclasses import dataclass
 from types import SimpleNamespace
@@ -142,12 +143,17 @@ def _run(adapter_factory, cfg, env_fn, scn, prof, seed, config, out_path, ckpt, 
                      "r": (adapter.agents,), "x2": (adapter.agents, adapter.x_dim), "z2": (adapter.z_dim,), "term": ()},
                     seed_int(seed, 7))
     st = {"iteration": 0, "transitions": 0}
+    carry = {}  # open-ended cores (no horizon): episodes run across iterations, as the learners'
     ep_rows, ag_rows, slot_rows, ref_rows, refs = [], [], [], [], None
     timing = {"seconds": 0.0, "iterations": 0}
     if ckpt is not None:
         agent.restore(ckpt["agent"])
         replay.load_state_dict(ckpt["replay"])
         st = dict(ckpt["state"])
+        if ckpt.get("carry"):
+            carry = dict(ckpt["carry"])
+            core = pickle.loads(carry.pop("core"))
+            adapter = adapter_factory(core, scn)
         ep_rows, ag_rows, slot_rows, ref_rows = ckpt["episodes"], ckpt["agents"], ckpt["slots"], ckpt["references"]
         timing.update(ckpt.get("timing", {}))
     bar = None
@@ -161,7 +167,8 @@ def _run(adapter_factory, cfg, env_fn, scn, prof, seed, config, out_path, ckpt, 
         frames = [pd.DataFrame(r) for r in (ep_rows, ag_rows, slot_rows, ref_rows)]
         for name, df in zip(("episodes", "agents", "slots", "references"), frames):
             _write_csv(df, out_path / f"{name}.csv")
-        _save_checkpoint({"agent": agent.checkpoint(), "replay": replay.state_dict(), "state": dict(st),
+        kept = {"core": pickle.dumps(core), **carry} if carry else None
+        _save_checkpoint({"agent": agent.checkpoint(), "replay": replay.state_dict(), "state": dict(st), "carry": kept,
                           "episodes": ep_rows, "agents": ag_rows, "slots": slot_rows, "references": ref_rows,
                           "timing": dict(timing)}, out_path / "checkpoint.pt")
         atomic_write_bytes(out_path / "timing.json", json.dumps(timing, indent=2).encode())
@@ -172,7 +179,7 @@ def _run(adapter_factory, cfg, env_fn, scn, prof, seed, config, out_path, ckpt, 
     while st["iteration"] < iterations:
         t0 = time.perf_counter()
         it = st["iteration"]
-        ep, agents = _iteration(agent, replay, core, adapter, tcfg, seed, it, steps, st)
+        ep, agents = _iteration(agent, replay, core, adapter, tcfg, seed, it, steps, st, carry)
         ep = {"episode": (it + 1) * epi - 1, "iteration": it, "env_steps": (it + 1) * steps * B, **ep}
         timing["seconds"] += time.perf_counter() - t0
         timing["iterations"] += 1
@@ -229,11 +236,18 @@ def _final_state(core, z_next, final_obs, done, term, info) -> np.ndarray:
     return z2
 
 
-def _iteration(agent: TD3, replay: Replay, core, adapter, tcfg, seed: int, it: int, steps: int, st: dict):
-    """Collect ``steps`` steps of every copy with interleaved TD3 updates; the episode and agent rows."""
+def _iteration(agent: TD3, replay: Replay, core, adapter, tcfg, seed: int, it: int, steps: int, st: dict,
+               carry: dict):
+    """Collect ``steps`` steps of every copy with interleaved TD3 updates; the episode and agent rows.
+
+    A fixed-horizon core starts fresh episodes (seed ``seed_int(seed, 1000 + it)``); an open-ended one
+    continues its episodes from ``carry`` (observations, running returns), updated in place.
+    """
     B, U = core.batch, core.num_agents
-    obs = core.reset(seed=seed_int(seed, 1000 + it))
-    ret = np.zeros(B)
+    if core.horizon is not None or not carry:
+        obs, ret = core.reset(seed=seed_int(seed, 1000 + it)), np.zeros(B)
+    else:
+        obs, ret = carry["obs"], carry["ret"]
     completed, sums = [], {}
     reward_u = np.zeros(U)
     losses = {"critic_loss": [], "actor_loss": []}
@@ -269,6 +283,8 @@ def _iteration(agent: TD3, replay: Replay, core, adapter, tcfg, seed: int, it: i
             for k, v in res.items():
                 losses[k].append(v)
         obs, z = nobs, z_next
+    if core.horizon is None:
+        carry.update(obs=obs, ret=ret)
     stats = {"return": float(np.mean(completed)) if completed else float("nan"), "episodes_completed": len(completed),
              **{k: (float(np.mean(v)) if isinstance(v, list) else v) for k, v in sums.items()}}
     if sums.get("energy_total_j", 0) > 0 and "throughput_bits" in sums:
