@@ -58,7 +58,10 @@ class TD3Config:
     batch_size : int
         Replay minibatch per update.
     buffer_size : int
-        Replay capacity in transitions (one transition = one step of one copy, all agents).
+        Replay capacity in transitions (one transition = one step of one copy, all agents). The TD3 paper
+        kept 10^6 MuJoCo transitions; one transition of the paper env holds ~4 000 floats for MATD3
+        (~10 000 on the coupled preset), so 50 000 (500 episodes of N = 100, a quarter of the paper run)
+        take ~0.8 GB (~2 GB).
     exploration_noise : float
         Std of the Gaussian noise added to the actors' actions while collecting (actions in [-1, 1]).
     policy_noise, noise_clip : float
@@ -78,7 +81,7 @@ class TD3Config:
     gamma: float = 0.99
     tau: float = 0.005
     batch_size: int = 256
-    buffer_size: int = 1_000_000
+    buffer_size: int = 50_000
     exploration_noise: float = 0.1
     policy_noise: float = 0.2
     noise_clip: float = 0.5
@@ -181,7 +184,7 @@ class Replay:
         return {k: torch.from_numpy(v[idx]) for k, v in self.data.items()}
 
     def state_dict(self) -> dict:
-        return {"data": {k: v[: self.size].copy() for k, v in self.data.items()}, "size": self.size,
+        return {"data": {k: v[: self.size] for k, v in self.data.items()}, "size": self.size,
                 "pos": self.pos, "rng": self.rng.bit_generator.state}
 
     def load_state_dict(self, sd: dict) -> None:
