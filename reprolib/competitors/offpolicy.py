@@ -38,7 +38,8 @@ import torch
 from ..learners.algorithm import _accumulate
 from ..learners.learner import Learner, seed_int
 from ..learners.policy import reference_returns
-from ..learners.train import RunRecord, _differences, _resolve_profile, _save_checkpoint, _write_csv, make_uav_core
+from ..learners.train import (RunRecord, _resolve_profile, _save_checkpoint, _write_csv, make_uav_core,
+                              open_run_folder, run_config)
 from ..learners.vec import make_core
 from ..provenance import atomic_write_bytes
 from ..validation import ConfigError
@@ -90,35 +91,9 @@ def train_offpolicy(method_id: str, adapter_factory, cfg, *, env_fn=None, profil
     of the agents, env actions); ``cfg`` is its resolved configuration (``cfg.td3`` a
     :class:`~reprolib.competitors.td3.TD3Config`; ``cfg.to_dict()`` goes into ``config.json``).
     """
-    from ..learners.train import resolve_scenario
-
     prof = _resolve_profile(profile, episodes, profile_overrides)
-    config = {"method": method_id, "profile": prof.training(), "seed": int(seed),
-              "env": "reprolib.env.core.UavMecCore" if env_fn is None else getattr(env_fn, "__qualname__", repr(env_fn)),
-              "method_overrides": {k: repr(v) for k, v in sorted(dict(method_overrides or {}).items())},
-              "method_config": cfg.to_dict()}
-    scn = None
-    if env_fn is None:
-        scn, preset = resolve_scenario(scenario)
-        config["scenario"] = {"preset": preset, "content_hash": scn.content_hash()}
-    elif scenario is not None:
-        raise ConfigError(f"scenario = {scenario!r} is invalid with env_fn given: the scenario configures the UAV "
-                          "environment only (env_fn=None)")
-    out_path = pathlib.Path(out) if out is not None else None
-    ckpt = None
-    if out_path is not None:
-        out_path.mkdir(parents=True, exist_ok=True)
-        cfile = out_path / "config.json"
-        text = json.dumps(config, indent=2, sort_keys=True, default=repr)
-        if cfile.exists():
-            if cfile.read_text() != text:
-                raise ConfigError(f"out = {str(out_path)!r} is invalid: it holds a run with a different "
-                                  f"configuration (differs in {_differences(cfile.read_text(), text)}); "
-                                  "use another out folder or delete it")
-            if (out_path / "checkpoint.pt").exists():
-                ckpt = torch.load(out_path / "checkpoint.pt", weights_only=False)
-        else:
-            atomic_write_bytes(cfile, text.encode())
+    config, scn = run_config(method_id, prof, seed, env_fn, scenario, dict(method_overrides or {}), cfg.to_dict())
+    out_path, ckpt = open_run_folder(out, config, scn)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:

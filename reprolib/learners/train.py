@@ -173,9 +173,23 @@ def train(method: str, env_fn=None, *, profile: str = "smoke", seed: int = 0, ou
 
     m_over = dict(method_overrides or {})
     cfg = apply_overrides(learner_config(method), {**prof.method_overrides, **m_over})
+    config, scn = run_config(method, prof, seed, env_fn, scenario, m_over, cfg.to_dict())
+    out_path, ckpt = open_run_folder(out, config, scn)
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return _run(cfg, env_fn, scn, prof, int(seed), config, out_path, ckpt, progress)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def run_config(method: str, prof: Profile, seed: int, env_fn, scenario, method_overrides: Mapping[str, Any],
+               method_config: dict) -> tuple[dict, Any]:
+    """A run's ``config.json`` content and its scenario (None with ``env_fn``); shared with the competitors' runs."""
     config = {"method": method, "profile": prof.training(), "seed": int(seed), "env": _env_name(env_fn),
-              "method_overrides": {k: repr(v) for k, v in sorted(m_over.items())},
-              "method_config": cfg.to_dict()}
+              "method_overrides": {k: repr(v) for k, v in sorted(method_overrides.items())},
+              "method_config": method_config}
     scn = None
     if env_fn is None:
         scn, preset = resolve_scenario(scenario)
@@ -183,6 +197,15 @@ def train(method: str, env_fn=None, *, profile: str = "smoke", seed: int = 0, ou
     elif scenario is not None:
         raise ConfigError(f"scenario = {scenario!r} is invalid with env_fn given: the scenario configures the UAV "
                           "environment only (env_fn=None)")
+    return config, scn
+
+
+def open_run_folder(out, config: dict, scn) -> tuple[pathlib.Path | None, dict | None]:
+    """Create or reopen the run folder ``out``: ``(path, checkpoint or None)``.
+
+    A new folder gets ``config.json`` (and ``scenario.toml``); an existing one must hold the same
+    configuration (:class:`ConfigError` naming the differences otherwise) and yields its checkpoint.
+    """
     out_path = pathlib.Path(out) if out is not None else None
     ckpt = None
     if out_path is not None:
@@ -200,13 +223,7 @@ def train(method: str, env_fn=None, *, profile: str = "smoke", seed: int = 0, ou
             atomic_write_bytes(cfile, text.encode())
         if scn is not None:  # what reprolib.load_policy rebuilds the environment from
             atomic_write_bytes(out_path / "scenario.toml", scn.to_toml(comments=False).encode())
-
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        return _run(cfg, env_fn, scn, prof, int(seed), config, out_path, ckpt, progress)
-    finally:
-        torch.set_num_threads(threads)
+    return out_path, ckpt
 
 
 def _differences(old_json: str, new_json: str) -> str:
