@@ -221,6 +221,17 @@ def test_clarabel_solves_the_paper_scale_trajectory_step(monkeypatch):
     assert cand is not None and model.feasible(prob.scn, cand.plan, cand.result)
 
 
+def test_held_out_rows_depend_only_on_the_episode_reset_seed():
+    scn = _small()
+    plan = objective.reference_plan(scn)
+    rows = runner.held_out_rows(scn, plan, [11, 12])
+    assert [(r["episode"], r["env_seed"]) for r in rows] == [(0, 11), (1, 12)]
+    assert rows[0]["ee_bits_per_j"] != rows[1]["ee_bits_per_j"]
+    # the same episode of a core built with another seed (as the learners' PettingZoo evaluation env is)
+    other = model.score_env(scn, plan, 12345, 12).summary()
+    assert other["ee_bits_per_joule"] == rows[1]["ee_bits_per_j"]
+
+
 def test_registry_runs_the_solvers():
     for mid in ("sca", "dinkelbach-bcd"):
         m = methods.get(mid)

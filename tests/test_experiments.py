@@ -26,7 +26,8 @@ def _publish(store: RunStore, spec: RunSpec, seed: int = 0) -> None:
     rng = np.random.default_rng(seed)
     frames = {"episodes": pd.DataFrame({"episode": [1, 2], "return": rng.normal(size=2)}),
               "agents": pd.DataFrame({"episode": [1, 1], "agent": [0, 1], "policy_loss": rng.normal(size=2)}),
-              "slots": pd.DataFrame({"slot": [0, 1], "agent": [0, 0], "position_x": rng.normal(size=2)})}
+              "slots": pd.DataFrame({"slot": [0, 1], "agent": [0, 0], "position_x": rng.normal(size=2)}),
+              "evaluations": pd.DataFrame({"policy_episode": [1, 1], "episode": [0, 1], "return": rng.normal(size=2)})}
     store.publish(spec, frames, {"timing": {"seconds": 2.0}})
 
 
@@ -169,7 +170,7 @@ def test_publish_state_and_staleness(tmp_path, monkeypatch):
     _publish(store, spec)
     assert store.state(spec) == "done"
     assert sorted(p.name for p in store.path(spec).iterdir()) == ["agents.csv.gz", "episodes.csv.gz",
-                                                                  "run.json", "slots.csv.gz"]
+                                                                  "evaluations.csv.gz", "run.json", "slots.csv.gz"]
     meta = store.meta(spec)
     assert meta["spec"] == spec.to_dict() and meta["code_version"] == store_mod.code_version("learner")
     for name, digest in meta["files"].items():

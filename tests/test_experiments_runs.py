@@ -8,9 +8,12 @@ import time
 import pytest
 
 from reprolib.experiments import RunSpec, RunStore
+from reprolib.experiments import execute as execute_mod
 from reprolib.experiments import store as store_mod
 from reprolib.experiments.execute import execute, run_specs
-from reprolib.experiments.store import TABLES
+from reprolib.experiments.store import TABLES, eval_episodes
+from reprolib.learners.learner import seed_int
+from reprolib.learners.policy import EVAL_STREAM
 
 # smoke profile (a checkpoint after every iteration), iterations of 10 slots to keep the suite fast
 LONG = RunSpec.make("ours-mb", 0, profile="smoke", profile_overrides={"episodes": 4, "steps": 10})
@@ -64,6 +67,9 @@ def test_dask_local_cluster_with_two_workers_and_a_stale_rerun(tmp_path, monkeyp
     assert len(workers) == 2
     assert sorted(r["status"] for r in res) == ["computed", "computed"], res
     assert all(store.state(s) == "done" for s in runs)
+    ev = store.read(runs[1], "evaluations")  # the final (= only) policy on the held-out episodes of seed 1
+    assert list(ev.policy_episode.unique()) == [0] and len(ev) == eval_episodes("smoke") >= 2
+    assert list(ev.env_seed) == [seed_int(1, EVAL_STREAM, k) for k in range(len(ev))]
     execute(runs[1].to_dict(), str(ref.root))
     assert _records(store, runs[1]) == _records(ref, runs[1])  # same bytes as a local run
     # other code: the run is stale and a rerun recomputes it
@@ -71,3 +77,17 @@ def test_dask_local_cluster_with_two_workers_and_a_stale_rerun(tmp_path, monkeyp
     assert ref.state(runs[1]) == "stale"
     assert execute(runs[1].to_dict(), str(ref.root))["status"] == "computed"
     assert ref.meta(runs[1])["code_version"] == "e" * 16 and _records(store, runs[1]) == _records(ref, runs[1])
+
+
+def test_solver_runs_score_their_plan_on_the_learners_evaluation_episodes(tmp_path):
+    from types import SimpleNamespace
+
+    from reprolib.scenario import Scenario
+    from reprolib.system.objective import reference_plan
+
+    spec = RunSpec.make("sca", 3, profile="smoke")  # its plan stands in for the solver's (same scoring path)
+    ev = execute_mod.evaluations(spec, tmp_path, SimpleNamespace(plan=reference_plan(Scenario.preset("paper"))))
+    assert list(ev.env_seed) == [seed_int(3, EVAL_STREAM, k) for k in range(eval_episodes("smoke"))]
+    assert list(ev.episode) == list(range(len(ev))) and ev.ee_bits_per_j.nunique() == len(ev)
+    with pytest.raises(RuntimeError, match="neither"):
+        execute_mod.evaluations(spec, tmp_path, SimpleNamespace())

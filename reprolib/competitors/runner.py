@@ -38,7 +38,7 @@ from ..validation import ConfigError
 from . import bcd, model, sca
 from .config import SolverConfig
 
-__all__ = ["SOLVER_METHODS", "SolverRecord", "solve", "evaluation_rows"]
+__all__ = ["SOLVER_METHODS", "SolverRecord", "solve", "evaluation_rows", "held_out_rows"]
 
 #: method id -> solver module.
 SOLVER_METHODS = {"dinkelbach-bcd": bcd, "sca": sca}
@@ -57,16 +57,25 @@ def evaluation_rows(scn: Scenario, plan: objective.Plan, seed: int) -> list[dict
     """The final plan on the model channels and on the environment's fading of the learners' evaluation
     episode for ``seed`` (core seed ``seed_int(seed, 11)``, episode seed ``seed_int(seed, 2000)``, as in
     :func:`reprolib.learners.train.train`)."""
-    rows = []
-    for name, res in (("model", model.score_model(scn, plan)),
-                      ("env", model.score_env(scn, plan, seed_int(seed, 11), seed_int(seed, 2000)))):
-        s = res.summary()
-        viol = model.violations(scn, plan, res)
-        rows.append({"channels": name, "seed": seed, "ee_bits_per_j": s["ee_bits_per_joule"],
-                     "throughput_bps": s["throughput_bps"], "data_rate_bps": s["data_rate_bps"],
-                     "energy_total_j": s["energy_j"], "dropped_bits": s["dropped_bits"],
-                     "feasible": model.feasible(scn, plan, res), **{f"violation_{c}": v for c, v in viol.items()}})
-    return rows
+    return [_score_row(scn, plan, model.score_model(scn, plan), channels="model", seed=seed),
+            _score_row(scn, plan, model.score_env(scn, plan, seed_int(seed, 11), seed_int(seed, 2000)),
+                       channels="env", seed=seed)]
+
+
+def held_out_rows(scn: Scenario, plan: objective.Plan, env_seeds) -> list[dict]:
+    """The plan on the environment's stochastic channels of the episodes reset with ``env_seeds``: the
+    held-out evaluation episodes of :func:`reprolib.learners.policy.evaluate` for the same seeds (the
+    fading of an episode depends only on its reset seed), one row per episode."""
+    return [_score_row(scn, plan, model.score_env(scn, plan, 0, s), episode=k, env_seed=s)
+            for k, s in enumerate(env_seeds)]
+
+
+def _score_row(scn: Scenario, plan: objective.Plan, res: objective.PlanResult, **meta) -> dict:
+    s = res.summary()
+    viol = model.violations(scn, plan, res)
+    return {**meta, "ee_bits_per_j": s["ee_bits_per_joule"], "throughput_bps": s["throughput_bps"],
+            "data_rate_bps": s["data_rate_bps"], "energy_total_j": s["energy_j"], "dropped_bits": s["dropped_bits"],
+            "feasible": model.feasible(scn, plan, res), **{f"violation_{c}": v for c, v in viol.items()}}
 
 
 def _agent_rows(scn: Scenario, res: objective.PlanResult, episode: int) -> list[dict]:

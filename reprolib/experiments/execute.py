@@ -21,9 +21,9 @@ from typing import Iterable
 
 from .grid import RunSpec
 from ..provenance import atomic_write_text
-from .store import SLOT_COLUMNS, Busy, RunStore, resolved_profile, spec_code_version
+from .store import SLOT_COLUMNS, Busy, RunStore, code_kind, eval_episodes, resolved_profile, spec_code_version
 
-__all__ = ["execute", "run_specs", "train_records", "progress_episodes", "THREAD_ENV"]
+__all__ = ["execute", "run_specs", "train_records", "evaluations", "progress_episodes", "THREAD_ENV"]
 
 #: Environment that keeps every native thread pool at one thread in a worker.
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
@@ -34,7 +34,7 @@ def train_records(spec: RunSpec, out: Path) -> tuple[dict, dict]:
 
     The one adapter between the store and the runners' public API (``train(method, *, profile, seed, out,
     scenario, method_overrides, profile_overrides, progress)``): it turns the returned record (``episodes``,
-    ``agents``, ``slots`` frames, ``config``) into the store's tables.
+    ``agents``, ``slots`` frames, ``config``) into the store's tables and adds :func:`evaluations`.
     """
     from .. import methods
 
@@ -49,10 +49,43 @@ def train_records(spec: RunSpec, out: Path) -> tuple[dict, dict]:
     if len(slots):
         slots = slots[slots["episode"] == slots["episode"].max()]
         slots = slots[[c for c in SLOT_COLUMNS if c in slots.columns]].reset_index(drop=True)
+    t1 = time.perf_counter()
+    evals = evaluations(spec, out, rec)
     timing = json.loads((out / "timing.json").read_text()) if (out / "timing.json").is_file() else {}
-    info = {"timing": {**timing, "call_seconds": time.perf_counter() - t0},
+    info = {"timing": {**timing, "call_seconds": t1 - t0, "evaluation_seconds": time.perf_counter() - t1},
             "checkpoint_bytes": _size(out / "checkpoint.pt"), "train_config": rec.config}
-    return {"episodes": rec.episodes, "agents": rec.agents, "slots": slots}, info
+    return {"episodes": rec.episodes, "agents": rec.agents, "slots": slots, "evaluations": evals}, info
+
+
+def evaluations(spec: RunSpec, out: Path, rec) -> "pd.DataFrame":
+    """Per-episode metrics on :func:`~reprolib.experiments.store.eval_episodes` held-out episodes.
+
+    A learner: every policy the run saved at an evaluation point (:func:`reprolib.learners.train.policy_snapshots`;
+    column ``policy_episode``, the training episode it followed; the largest is the final policy) through
+    :func:`reprolib.learners.policy.evaluate` with the run's seed. A solver: its final plan on the
+    stochastic channels of the same episodes (:func:`reprolib.competitors.runner.held_out_rows`).
+    """
+    import pandas as pd
+
+    from ..learners.learner import seed_int
+    from ..learners.policy import EVAL_STREAM, evaluate
+    from ..learners.train import policy_snapshots
+
+    n = eval_episodes(spec.profile)
+    if code_kind(spec.method) == "learner":
+        parts = [evaluate(out, episodes=n, seed=spec.seed, checkpoint=path,
+                          out=out / f"evaluation-{ep}.csv").assign(policy_episode=ep)
+                 for ep, path in policy_snapshots(out).items()]
+        df = pd.concat(parts, ignore_index=True)
+        return df[["policy_episode", *[c for c in df.columns if c != "policy_episode"]]]
+    plan = getattr(rec, "plan", None)
+    if plan is None:
+        raise RuntimeError(f"{spec.name()}: its runner returned neither learner snapshots nor a plan to evaluate")
+    from ..competitors.runner import held_out_rows
+    from ..scenario import Scenario
+
+    seeds = [seed_int(spec.seed, EVAL_STREAM, k) for k in range(n)]
+    return pd.DataFrame(held_out_rows(Scenario.preset(spec.scenario), plan, seeds))
 
 
 def _size(p: Path) -> int | None:

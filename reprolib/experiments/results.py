@@ -52,7 +52,7 @@ def load(label: str, table: str = "episodes", *, profile: str = "paper", scenari
     ----------
     label : str
         A key of :data:`reprolib.experiments.grid.LABELS` (``fig:convergence``, ``tab:ablation``, ...).
-    table : {"episodes", "agents", "slots"}
+    table : {"episodes", "agents", "slots", "evaluations"}
     profile, scenario : str
     methods : list of str, optional
         Only these method ids (e.g. the implemented ones of ``tab:sota``).

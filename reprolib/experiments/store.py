@@ -7,6 +7,10 @@ SHA-256 names the directory ``<root>/<profile>/<scenario>/<hash>/``, which holds
 
 * ``episodes.csv.gz``, ``agents.csv.gz`` - per-iteration training records and per-UAV losses;
 * ``slots.csv.gz`` - the per-slot evaluation trajectory of the final policy (:data:`SLOT_COLUMNS`; Fig. 8);
+* ``evaluations.csv.gz`` - per-episode metrics on :func:`eval_episodes` held-out evaluation episodes
+  (:func:`reprolib.learners.policy.evaluate`, environment seeds ``seed_int(seed, EVAL_STREAM, k)``): for a
+  learner, of the policy saved at every evaluation point (``policy_episode``; the largest is the final
+  policy; Fig. 6's CDFs), for a solver, of its final plan on the same episodes' stochastic channels;
 * ``run.json`` - spec, key, :func:`code_version`, timing, provenance (git commit, package versions) and the
   SHA-256 of every record file.
 
@@ -45,14 +49,23 @@ from ..provenance import DEFAULT_PACKAGES, atomic_write_bytes, git_state, packag
 from ..validation import ConfigError
 from .grid import RunSpec
 
-__all__ = ["SCHEMA", "TABLES", "SLOT_COLUMNS", "CODE_EXCLUDE", "KIND_EXCLUDE", "RunStore", "run_key", "run_hash",
+__all__ = ["SCHEMA", "TABLES", "EVAL_EPISODES", "eval_episodes", "SLOT_COLUMNS", "CODE_EXCLUDE", "KIND_EXCLUDE",
+           "RunStore", "run_key", "run_hash",
            "code_version", "code_kind", "spec_code_version", "hashed_modules", "default_root", "records_bytes",
            "COMMITTED_PROFILES", "FLOAT_FORMAT"]
 
-#: Version of the record layout; part of every key.
-SCHEMA = 1
+#: Version of the record layout; part of every key (2: the ``evaluations`` table).
+SCHEMA = 2
 #: Record tables of a run (``<name>.csv.gz``).
-TABLES = ("episodes", "agents", "slots")
+TABLES = ("episodes", "agents", "slots", "evaluations")
+#: Held-out evaluation episodes per evaluated policy or plan, by profile (>= 20 for Fig. 6's CDFs; smoke
+#: runs only exercise the path).
+EVAL_EPISODES = {"smoke": 2, "quick": 20, "paper": 20}
+
+
+def eval_episodes(profile: str) -> int:
+    """:data:`EVAL_EPISODES` of ``profile`` (20 for a profile not listed)."""
+    return EVAL_EPISODES.get(profile, 20)
 #: ``printf`` format of floats in the records.
 FLOAT_FORMAT = "%.7g"
 #: Per-slot columns kept for the final evaluation episode (the learner's full per-slot report has 71
@@ -160,7 +173,8 @@ def run_key(spec: RunSpec) -> dict:
         cfg = {"method": spec.method, "runner": m.runner, "overrides": mo}
     scn = Scenario.preset(spec.scenario)
     return {"schema": SCHEMA, "method": cfg, "profile": training,
-            "scenario": {"preset": spec.scenario, "hash": scn.content_hash()}, "seed": spec.seed}
+            "scenario": {"preset": spec.scenario, "hash": scn.content_hash()}, "seed": spec.seed,
+            "evaluation_episodes": eval_episodes(spec.profile)}
 
 
 def run_hash(spec: RunSpec) -> str:
