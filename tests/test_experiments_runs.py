@@ -5,6 +5,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from reprolib.experiments import RunSpec, RunStore
@@ -91,3 +92,30 @@ def test_solver_runs_score_their_plan_on_the_learners_evaluation_episodes(tmp_pa
     assert list(ev.episode) == list(range(len(ev))) and ev.ee_bits_per_j.nunique() == len(ev)
     with pytest.raises(RuntimeError, match="neither"):
         execute_mod.evaluations(spec, tmp_path, SimpleNamespace())
+
+
+def test_episode_sums_of_the_core_evaluation_match_the_pettingzoo_evaluation(tmp_path):
+    """The off-policy competitors' evaluations (Learner.evaluate rows) sum like reprolib.learners.policy.evaluate."""
+    import reprolib
+    from reprolib.learners.policy import evaluate, load_policy
+    from reprolib.learners.train import make_uav_core
+
+    out = tmp_path / "run"
+    reprolib.train("dppo", profile="smoke", seed=0, out=out, profile_overrides={"episodes": 1, "steps": 10})
+    df = evaluate(out, episodes=1, seed=0, out=tmp_path / "e.csv").iloc[0]
+    lr = load_policy(out).learner
+    sums = execute_mod.episode_sums(lr.evaluate(make_uav_core(1, 0), seed=seed_int(0, EVAL_STREAM, 0)))
+    common = set(sums) & set(df.index)
+    assert {"return", "throughput_bits", "energy_total_j", "ee_bits_per_j"} <= common
+    for k in common:
+        assert sums[k] == pytest.approx(df[k], rel=1e-6), k
+
+
+def test_off_policy_competitors_evaluate_their_final_agent(tmp_path):
+    from reprolib import methods
+
+    spec = RunSpec.make("matd3", 1, profile="smoke", profile_overrides={"episodes": 1})
+    rec = methods.run("matd3", profile="smoke", seed=1, profile_overrides={"episodes": 1})
+    ev = execute_mod.evaluations(spec, tmp_path, rec)
+    assert list(ev.env_seed) == [seed_int(1, EVAL_STREAM, k) for k in range(eval_episodes("smoke"))]
+    assert set(ev.policy_episode) == {0} and np.isfinite(ev[["return", "ee_bits_per_j"]].to_numpy()).all()

@@ -45,7 +45,7 @@ from ..provenance import atomic_write_bytes
 from ..validation import ConfigError
 from .td3 import TD3, Replay
 
-__all__ = ["OffPolicyRecord", "train_offpolicy", "evaluate_returns"]
+__all__ = ["OffPolicyRecord", "train_offpolicy", "evaluate_returns", "evaluation_slots"]
 
 
 @dataclass
@@ -187,6 +187,14 @@ def evaluate_returns(rec: OffPolicyRecord, env_fn, episodes: int, seed: int, scn
     core = _build(env_fn, scn, 1, seed, {})
     ev = _Evaluator(rec.agent, rec.adapter_factory(core, scn), core)
     return [float(sum(r["reward"] for r in Learner.evaluate(ev, core, seed=seed + i))) for i in range(episodes)]
+
+
+def evaluation_slots(rec: OffPolicyRecord, env_seeds, scn=None, env_options=None) -> list[list[dict]]:
+    """Per-slot rows (:meth:`Learner.evaluate`) of one deterministic episode of the trained agent of ``rec``
+    per environment seed in ``env_seeds``, on the UAV env on ``scn`` with ``env_options``."""
+    core = _build(None, scn, 1, 0, dict(env_options or {}))
+    ev = _Evaluator(rec.agent, rec.adapter_factory(core, scn), core)
+    return [Learner.evaluate(ev, core, seed=s) for s in env_seeds]
 
 
 def _final_state(core, z_next, final_obs, done, term, info) -> np.ndarray:

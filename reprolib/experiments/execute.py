@@ -58,34 +58,61 @@ def train_records(spec: RunSpec, out: Path) -> tuple[dict, dict]:
 
 
 def evaluations(spec: RunSpec, out: Path, rec) -> "pd.DataFrame":
-    """Per-episode metrics on :func:`~reprolib.experiments.store.eval_episodes` held-out episodes.
+    """Per-episode metrics on :func:`~reprolib.experiments.store.eval_episodes` held-out episodes
+    (environment seeds ``seed_int(seed, EVAL_STREAM, k)``, the same for every method of one seed).
 
-    A learner: every policy the run saved at an evaluation point (:func:`reprolib.learners.train.policy_snapshots`;
-    column ``policy_episode``, the training episode it followed; the largest is the final policy) through
-    :func:`reprolib.learners.policy.evaluate` with the run's seed. A solver: its final plan on the
-    stochastic channels of the same episodes (:func:`reprolib.competitors.runner.held_out_rows`).
+    * a PPO learner: every policy the run saved at an evaluation point
+      (:func:`reprolib.learners.train.policy_snapshots`; column ``policy_episode``, the training episode it
+      followed; the largest is the final policy) through :func:`reprolib.learners.policy.evaluate`;
+    * an off-policy competitor (``matd3``, ``drl-sca``): its final agent, deterministic, through
+      :func:`reprolib.competitors.offpolicy.evaluation_slots` (the same episode sums);
+    * a solver: its final plan on the same episodes' stochastic channels
+      (:func:`reprolib.competitors.runner.held_out_rows`).
     """
     import pandas as pd
 
     from ..learners.learner import seed_int
     from ..learners.policy import EVAL_STREAM, evaluate
     from ..learners.train import policy_snapshots
+    from ..scenario import Scenario
 
     n = eval_episodes(spec.profile)
+    seeds = [seed_int(spec.seed, EVAL_STREAM, k) for k in range(n)]
     if code_kind(spec.method) == "learner":
         parts = [evaluate(out, episodes=n, seed=spec.seed, checkpoint=path,
                           out=out / f"evaluation-{ep}.csv").assign(policy_episode=ep)
                  for ep, path in policy_snapshots(out).items()]
         df = pd.concat(parts, ignore_index=True)
         return df[["policy_episode", *[c for c in df.columns if c != "policy_episode"]]]
-    plan = getattr(rec, "plan", None)
-    if plan is None:
-        raise RuntimeError(f"{spec.name()}: its runner returned neither learner snapshots nor a plan to evaluate")
-    from ..competitors.runner import held_out_rows
-    from ..scenario import Scenario
+    scn = Scenario.preset(spec.scenario)
+    if getattr(rec, "agent", None) is not None:
+        from ..competitors.offpolicy import evaluation_slots
 
-    seeds = [seed_int(spec.seed, EVAL_STREAM, k) for k in range(n)]
-    return pd.DataFrame(held_out_rows(Scenario.preset(spec.scenario), plan, seeds))
+        eps = evaluation_slots(rec, seeds, scn, resolved_profile(spec).env_options)
+        last = int(rec.episodes["episode"].max())
+        return pd.DataFrame([{"policy_episode": last, "episode": k, "env_seed": s, **episode_sums(rows)}
+                             for k, (s, rows) in enumerate(zip(seeds, eps))])
+    if getattr(rec, "plan", None) is None:
+        raise RuntimeError(f"{spec.name()}: its runner returned neither learner snapshots, an agent nor a plan")
+    from ..competitors.runner import held_out_rows
+
+    return pd.DataFrame(held_out_rows(scn, rec.plan, seeds))
+
+
+def episode_sums(rows: list[dict]) -> dict:
+    """``return`` and the episode sums of one evaluation episode's per-slot rows (``Learner.evaluate``), by
+    :func:`reprolib.learners.policy.evaluate`'s rule: metrics in bits or joules, summed over agents and slots,
+    per-copy ones once; ``ee_bits_per_j`` = throughput / energy."""
+    from ..env.core import COPY_INFO_KEYS
+
+    out = {"return": float(sum(r["reward"] for r in rows))}
+    for r in rows:
+        for k, v in r.items():
+            if ("bits" in k or k.endswith("_j")) and (r["agent"] == 0 or k not in COPY_INFO_KEYS):
+                out[k] = out.get(k, 0.0) + float(v)
+    if out.get("energy_total_j", 0.0) > 0 and "throughput_bits" in out:
+        out["ee_bits_per_j"] = out["throughput_bits"] / out["energy_total_j"]
+    return out
 
 
 def _size(p: Path) -> int | None:
