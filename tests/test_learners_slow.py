@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from pettingzoo.utils.env import ParallelEnv
 from torch import nn
 
 from reprolib.learners import algorithm
@@ -120,3 +121,53 @@ def test_cleanrl_parity_cartpole():
     # fails when even one seed falls clearly short of CleanRL's level.
     means = [cleanrl_cartpole(seed=s)["mean_last"] for s in (1, 2, 3)]
     assert np.mean(means) >= 450.0, means
+
+
+class _OneAgentParallel(ParallelEnv):
+    """A Gymnasium env as a one-agent PettingZoo ``ParallelEnv`` (the adapter path of ``reprolib.train``)."""
+
+    metadata = {"name": "gym_as_parallel"}
+
+    def __init__(self, env_id: str):
+        import gymnasium as gym
+
+        self.env = gym.make(env_id)
+        self.possible_agents, self.agents = ["agent_0"], []
+
+    def observation_space(self, agent):
+        return self.env.observation_space
+
+    def action_space(self, agent):
+        return self.env.action_space
+
+    def reset(self, seed=None, options=None):
+        obs, info = self.env.reset(seed=seed)
+        self.agents = list(self.possible_agents)
+        return {"agent_0": obs}, {"agent_0": info}
+
+    def step(self, actions):
+        obs, r, term, trunc, info = self.env.step(int(actions["agent_0"]))
+        if term or trunc:
+            self.agents = []
+        return {"agent_0": obs}, {"agent_0": float(r)}, {"agent_0": term}, {"agent_0": trunc}, {"agent_0": info}
+
+    def close(self):
+        self.env.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_cartpole_with_package_defaults_keeps_its_peak(seed):
+    # issue 16: with the package defaults (dppo, LSTM trunk, no lr annealing) CartPole-v1 peaked near
+    # 150k steps and declined to 105-187 by 500k. 4 copies x 128 steps, 976 iterations (500k steps);
+    # per-iteration mean episode return: the last 20 iterations must hold >= 90% of the best
+    # 20-iteration mean and reach 400. Minutes per seed on a free core.
+    import pandas as pd
+
+    from reprolib.learners.train import train
+
+    rec = train("dppo", lambda: _OneAgentParallel("CartPole-v1"), profile="quick", seed=seed, episodes=976,
+                profile_overrides={"num_envs": 4, "steps": 128, "eval_every": 0, "checkpoint_every": 100_000})
+    r = pd.Series(rec.episodes["return"].to_numpy()).ffill()
+    peak, last = float(r.rolling(20).mean().max()), float(r.tail(20).mean())
+    assert last >= 0.9 * peak and last >= 400.0, (seed, peak, last)
