@@ -116,3 +116,25 @@ def test_mlp_trunk_and_chunk_len_one_take_the_one_step_path(monkeypatch):
 def test_chunk_len_is_checked(bad):
     with pytest.raises(ConfigError, match="chunk_len"):
         PPOConfig(chunk_len=bad)
+
+
+def _memory_return(chunk_len: int, seed: int, delay: int = 8) -> float:
+    """Last-10-iteration mean return of dppo on CueMemoryEnv(delay), 100 iterations of 8 x 4 episodes."""
+    from reprolib.learners.toy import CueMemoryEnv
+    from reprolib.learners.train import train
+
+    rec = train("dppo", lambda: CueMemoryEnv(delay), profile="smoke", seed=seed, episodes=100,
+                profile_overrides={"num_envs": 8, "steps": 4 * (delay + 1)},
+                method_overrides={"ppo__chunk_len": chunk_len, "net__hidden": 16, "ppo__epochs": 4,
+                                  "ppo__lr": 1e-3})
+    return float(np.nanmean(rec.episodes["return"].to_numpy()[-10:]))
+
+
+@pytest.mark.slow
+def test_chunked_training_learns_a_memory_task_that_one_step_training_does_not():
+    # the answer depends on a cue seen 8 steps earlier, with noise in between: a memoryless policy
+    # returns 0, a perfect one 1. Measured (seed 0): 0.96 with chunks of 16, 0.03 one-step. With a
+    # delay of 4 one-step training still learned some memory through the shared weights (0.64, 0.97).
+    # A few minutes per run.
+    chunked, one_step = _memory_return(16, 0), _memory_return(1, 0)
+    assert chunked >= 0.8 and one_step <= 0.3, (chunked, one_step)
