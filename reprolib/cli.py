@@ -233,11 +233,14 @@ def build_parser() -> argparse.ArgumentParser:
     sens.set_defaults(func=cmd_scenario_sensitivity)
 
     rp = sub.add_parser("reproduce", help="run the notebooks headlessly and regenerate the figures and tables",
-                        description="Run the numbered notebooks headlessly. --profile paper regenerates the "
-                                    "committed figures/; the other profiles write build/figures-PROFILE/ "
-                                    "(figures/ stays untouched unless --figures figures is given).")
-    rp.add_argument("--profile", default="smoke", choices=PROFILE_NAMES,
-                    help="size of the run: smoke = seconds per notebook, quick = minutes, paper = Section V")
+                        description="Run the numbered notebooks headlessly. Without options (--profile paper) "
+                                    "it regenerates the committed figures/ and paper/REPORT.md, both scenario "
+                                    "presets, from the committed results in paper/results/ (no training); the "
+                                    "other profiles write build/figures-PROFILE/ (figures/ stays untouched unless "
+                                    "--figures figures is given) and smoke reads the smoke runs in build/runs/.")
+    rp.add_argument("--profile", default="paper", choices=PROFILE_NAMES,
+                    help="size of the run: paper = Section V from the committed results (default), quick = "
+                         "minutes, smoke = seconds per notebook (CI)")
     rp.add_argument("--only", help="run only notebooks whose name matches these globs or substrings "
                                    "(comma-separated)")
     rp.add_argument("--figures", metavar="DIR",

@@ -1,4 +1,4 @@
-"""The plotting code of the derivation notebooks (01-05, 07): one function per figure.
+"""The plotting code of the notebooks (derivations 01-07, Section V 10-17): one function per figure.
 
 Re-exported as ``reprolib.figures.plots``. Each function takes the tidy data a notebook computed
 (and asserted on) and returns a matplotlib Figure; the notebook then saves it with
@@ -23,6 +23,15 @@ __all__ = [
     "COLUMN",
     "PAGE",
     "angle_figure",
+    "CDF_PANELS",
+    "cdf_figure",
+    "convergence_figure",
+    "kernels_figure",
+    "loss_figure",
+    "sweep_figure",
+    "table_figure",
+    "trajectory_figure",
+    "workflow_figure",
     "channel_budget_figure",
     "guarded_trajectories_figure",
     "mdp_reward_terms_figure",
@@ -449,4 +458,223 @@ def theory_kappa_figure(sk: pd.DataFrame):
         ax.set(yscale="log", xlabel=r"$\kappa$", ylabel="worst error / bound" if col == 0 else "")
     _legend_above(fig, [axes[0, 0]], ncol=4, fontsize=7)
     fig.tight_layout()
+    return fig
+
+
+# ------------------------------------------------------------------------ Section V (notebooks 10-17)
+def _method_style(m: str):
+    from . import methods
+
+    meth = methods.get(m)
+    return {"color": meth.color, "label": meth.label}
+
+
+def _band(ax, x, mean, lo, hi, m, **kw):
+    st = _method_style(m)
+    ax.plot(x, mean, color=st["color"], label=st["label"], **kw)
+    ok = np.isfinite(np.asarray(lo, float)) & np.isfinite(np.asarray(hi, float))
+    if ok.any():
+        ax.fill_between(np.asarray(x)[ok], np.asarray(lo)[ok], np.asarray(hi)[ok], color=st["color"], alpha=0.2, lw=0)
+
+
+def convergence_figure(curves: Mapping[str, pd.DataFrame], panels: Mapping[str, Sequence[str]], window_note: str):
+    """Fig. 5: smoothed episode return vs training episode, one panel per setting, mean and 95 % CI over seeds.
+
+    ``curves``: preset -> :func:`reprolib.paper.section5.convergence_curves` frame; ``panels``: panel title ->
+    method ids. One row of panels per preset.
+    """
+    plt = _plt()
+    presets = list(curves)
+    fig, axes = plt.subplots(len(presets), len(panels), figsize=(PAGE, 2.3 * len(presets)), squeeze=False)
+    for i, sc in enumerate(presets):
+        for j, (title, ms) in enumerate(panels.items()):
+            ax = axes[i, j]
+            c = curves[sc]
+            for m in ms:
+                g = c[c.method == m]
+                if len(g):
+                    _band(ax, g.episode, g["mean"], g.ci_low, g.ci_high, m)
+            ax.set(title=f"{title}, {sc} preset", xlabel="training episode", ylabel="episode return (Eq. (49))")
+            ax.legend(loc="lower right", fontsize=6, frameon=False)
+    fig.text(0.5, -0.01, window_note, ha="center", fontsize=7, color="0.4")
+    fig.tight_layout()
+    return fig
+
+
+#: Fig. 6's panels: metric column -> axis label.
+CDF_PANELS = {"throughput": "throughput [kbit/s]", "energy": "energy per mission [kJ]",
+              "data_rate": "data rate [kbit/s]", "ee": "energy efficiency [bit/J]"}
+
+
+def cdf_figure(final: Mapping[str, pd.DataFrame], methods_order: Sequence[str]):
+    """Fig. 6 (a)-(d): empirical CDFs of the final policies' evaluation episodes pooled over seeds (thick)
+    and per seed (thin), one row per preset."""
+    plt = _plt()
+    presets = list(final)
+    fig, axes = plt.subplots(len(presets), 4, figsize=(PAGE, 2.1 * len(presets)), squeeze=False)
+    for i, sc in enumerate(presets):
+        df = final[sc]
+        for j, (col, lab) in enumerate(CDF_PANELS.items()):
+            ax = axes[i, j]
+            for m in methods_order:
+                g = df[df.method == m]
+                if not len(g):
+                    continue
+                st = _method_style(m)
+                x = np.sort(g[col].to_numpy(float))
+                ax.step(x, np.arange(1, len(x) + 1) / len(x), where="post", color=st["color"], label=st["label"])
+                for _, gs in g.groupby("seed"):
+                    xs = np.sort(gs[col].to_numpy(float))
+                    ax.step(xs, np.arange(1, len(xs) + 1) / len(xs), where="post", color=st["color"], lw=0.5, alpha=0.5)
+            ax.set(xlabel=lab, ylabel="CDF" if j == 0 else "", title=f"({'abcd'[j]}) {sc}", ylim=(0, 1.02))
+            ax.tick_params(axis="x", labelsize=6)
+    _legend_above(fig, [axes[0, 0]], ncol=len(methods_order), fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def loss_figure(losses: pd.DataFrame, methods_order: Sequence[str], uavs=(1, 5, 10)):
+    """Fig. 7: policy (top) and total loss (bottom) of UAVs 1, 5, 10 vs training episode (2 x 3 panels),
+    smoothed mean over seeds with the seeds' min-max band."""
+    from .paper.section5 import smooth, smoothing_window
+
+    plt = _plt()
+    fig, axes = plt.subplots(2, len(uavs), figsize=(PAGE, 4.2), sharex=True, squeeze=False)
+    for r, col in enumerate(("policy_loss", "total_loss")):
+        for c, u in enumerate(uavs):
+            ax = axes[r, c]
+            for m in methods_order:
+                g = losses[(losses.method == m) & (losses.uav == u)]
+                if not len(g):
+                    continue
+                per = g.pivot_table(index="episode", columns="seed", values=col)
+                sm = per.apply(lambda s: pd.Series(smooth(s, smoothing_window(len(s))), index=s.index))
+                _band(ax, sm.index, sm.mean(1), sm.min(1), sm.max(1), m)
+            ax.set(title=f"UAV {u}", ylabel=("policy loss (Eq. (60))" if r == 0 else "total loss (Eqs. (60)+(61))")
+                   if c == 0 else "", xlabel="training episode" if r == 1 else "")
+    _legend_above(fig, [axes[0, 0]], ncol=len(methods_order), fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def trajectory_figure(traj: Mapping[str, pd.DataFrame], nodes: Mapping[str, Mapping[str, Sequence[float]]],
+                      areas: Mapping[str, Sequence], methods_order: Sequence[str]):
+    """Fig. 8: the mean trajectory of the UAVs per method over the scene (top view), the seeds' min-max band
+    as a thin envelope, one panel per preset."""
+    plt = _plt()
+    presets = list(traj)
+    fig, axes = plt.subplots(1, len(presets), figsize=(PAGE, 3.2), squeeze=False)
+    for ax, sc in zip(axes[0], presets):
+        (x0, x1), (y0, y1) = areas[sc]
+        ax.add_patch(plt.Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ls=":", color="C4", lw=0.8,
+                                   label="area (C2b)"))
+        t = traj[sc]
+        for m in methods_order:
+            g = t[t.method == m]
+            if not len(g):
+                continue
+            st = _method_style(m)
+            ax.plot(g.position_x, g.position_y, color=st["color"], label=st["label"])
+            ax.fill_between(g.position_x, g.position_y_min, g.position_y_max, color=st["color"], alpha=0.12, lw=0)
+            ax.plot(g.position_x.iloc[0], g.position_y.iloc[0], "o", color=st["color"], ms=3)
+        for name, p in nodes[sc].items():
+            mk, col = _NODE[name]
+            ax.plot(p[0], p[1], mk, ms=7, color=col, label=name)
+        ax.set(xlabel="$x$ [m]", ylabel="$y$ [m]", title=f"{sc} preset", aspect="equal")
+    _legend_above(fig, [axes[0, 0]], ncol=5, fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def sweep_figure(kappa: Mapping[str, pd.DataFrame], grid: Mapping[str, pd.DataFrame]):
+    """Fig. 9: (a) EE and throughput vs kappa (mean, 95 % CI over seeds); (b) EE over branches x rollout length T
+    (one line per T). One row per preset."""
+    plt = _plt()
+    presets = list(kappa)
+    fig, axes = plt.subplots(len(presets), 3, figsize=(PAGE, 2.3 * len(presets)), squeeze=False)
+    for i, sc in enumerate(presets):
+        k = kappa[sc]
+        for j, (col, lab) in enumerate((("ee", "EE [bit/J]"), ("throughput", "throughput [kbit/s]"))):
+            ax = axes[i, j]
+            ax.errorbar(k.kappa, k[col], yerr=[k[col] - k[f"{col}_ci_low"], k[f"{col}_ci_high"] - k[col]],
+                        marker="o", ms=3, capsize=2, color="C0")
+            ax.set(xlabel=r"neighbourhood size $\kappa$", ylabel=lab, title=f"(a) {sc}")
+        ax = axes[i, 2]
+        g = grid[sc]
+        for n, (T, gt) in enumerate(g.groupby("T")):
+            ax.errorbar(gt.branches, gt.ee, yerr=[gt.ee - gt.ee_ci_low, gt.ee_ci_high - gt.ee], marker="o", ms=3,
+                        capsize=2, color=f"C{n}", label=f"$T = {int(T)}$")
+        ax.set(xscale="log", xlabel="branches per anchor", ylabel="EE [bit/J]", title=f"(b) {sc}")
+        ax.set_xticks(sorted(g.branches.unique()), [str(int(b)) for b in sorted(g.branches.unique())])
+        ax.legend(fontsize=6, frameon=False)
+    fig.tight_layout()
+    return fig
+
+
+def workflow_figure(stages: Sequence[Mapping[str, str]], stores: Sequence[Mapping[str, str]]):
+    """Fig. 3 as a schematic: one box per step of an iteration (``stages``: ``step``, ``name``, ``does``) in a
+    loop, and the buffers/model they read and write (``stores``: ``name``, ``what``, ``between``)."""
+    import textwrap
+
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(PAGE, 3.0))
+    ax.set_axis_off()
+    n = len(stages)
+    xs = np.linspace(0.1, 0.9, n)
+    for x, st in zip(xs, stages):
+        does = textwrap.fill(st["does"], 26)
+        ax.text(x, 0.66, f"{st['step']}. {st['name']}\n{does}", ha="center", va="center", fontsize=6.5,
+                bbox=dict(boxstyle="round,pad=0.4", fc="#e8f0fb", ec="C0"), transform=ax.transAxes)
+    for a, b in zip(xs[:-1], xs[1:]):
+        ax.annotate("", xy=(b - 0.1, 0.66), xytext=(a + 0.1, 0.66), xycoords="axes fraction",
+                    arrowprops=dict(arrowstyle="->", color="0.3"))
+    ax.annotate("", xy=(xs[0], 0.9), xytext=(xs[-1], 0.9), xycoords="axes fraction",
+                arrowprops=dict(arrowstyle="->", color="0.3", connectionstyle="arc3,rad=0.15"))
+    ax.text(0.5, 0.98, "next iteration", ha="center", fontsize=7, color="0.3", transform=ax.transAxes)
+    sx = np.linspace(0.2, 0.8, len(stores))
+    for x, s in zip(sx, stores):
+        ax.text(x, 0.15, f"{s['name']}\n{s['what']}\n({s['between']})", ha="center", va="center", fontsize=6.5,
+                bbox=dict(boxstyle="square,pad=0.4", fc="#fdf0e0", ec="C1"), transform=ax.transAxes)
+    return fig
+
+
+def kernels_figure(dist: pd.DataFrame, sweep: pd.DataFrame):
+    """Fig. 4 (a): the three kernels p, p_bar, p_hat as a triangle with their distances (median over instances),
+    and the distances against the coupling scale of the true dynamics."""
+    plt = _plt()
+    fig, (a0, a1) = plt.subplots(1, 2, figsize=(PAGE, 2.8), gridspec_kw=dict(width_ratios=[1, 1.3]))
+    pts = {"p": (0.5, 0.9), "pbar": (0.1, 0.15), "phat": (0.9, 0.15)}
+    names = {"p": r"$p$ (true)", "pbar": r"$\bar{p}$ (networked, $\kappa$-hop)", "phat": r"$\hat{p}$ (learned)"}
+    med = dist.median(numeric_only=True)
+    for (a, b), col in ((("p", "pbar"), "tv_p_pbar"), (("p", "phat"), "tv_p_phat"), (("pbar", "phat"), "tv_pbar_phat")):
+        (x0, y0), (x1, y1) = pts[a], pts[b]
+        a0.plot([x0, x1], [y0, y1], color="0.4")
+        a0.text((x0 + x1) / 2, (y0 + y1) / 2 + 0.04, f"{med[col]:.3f}", ha="center", fontsize=8)
+    for k, (x, y) in pts.items():
+        a0.plot(x, y, "o", ms=9, color="C0")
+        a0.text(x, y - 0.1 if y < 0.5 else y + 0.06, names[k], ha="center", fontsize=7)
+    a0.set(xlim=(-0.1, 1.1), ylim=(-0.05, 1.05), title="mean TV distance (median over instances)")
+    a0.set_axis_off()
+    for col, lab in (("tv_p_pbar", r"$D(p\|\bar{p})$ dependency bias"), ("tv_p_phat", r"$D(p\|\hat{p})$ model error"),
+                     ("tv_pbar_phat", r"$D(\bar{p}\|\hat{p})$")):
+        g = sweep.groupby("coupling")[col].median()
+        a1.plot(g.index, g.to_numpy(), marker="o", ms=3, label=lab)
+    a1.set(xlabel="coupling scale of the true dynamics", ylabel="mean TV distance")
+    a1.legend(fontsize=7, frameon=False)
+    fig.tight_layout()
+    return fig
+
+
+def table_figure(df: pd.DataFrame, title: str = ""):
+    """A table rendered as a figure (one page wide; cells as the DataFrame's strings)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(PAGE, 0.25 * (len(df) + 2)))
+    ax.set_axis_off()
+    t = ax.table(cellText=df.astype(str).to_numpy(), colLabels=[str(c) for c in df.columns], loc="center",
+                 cellLoc="center")
+    t.auto_set_font_size(False)
+    t.set_fontsize(6)
+    t.scale(1, 1.2)
+    if title:
+        ax.set_title(title, fontsize=8)
     return fig

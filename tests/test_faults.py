@@ -354,7 +354,7 @@ sys.exit(cli.main(sys.argv[2:]))
 
 def test_ctrl_c_in_reproduce_one_line_no_orphan_kernel_resumable(project):
     env = {"PIDDIR": str(project), "SLEEP": "900"}  # the cell outlasts any startup delay; SIGINT ends it
-    p = _child(_CLI_IN, str(project), "reproduce", "--no-progress", env=env)
+    p = _child(_CLI_IN, str(project), "reproduce", "--profile", "smoke", "--no-progress", env=env)
     pid_file = project / "kernel.pid"
     deadline = time.time() + 600  # generous: a loaded 2-core machine starts kernels slowly
     def started():

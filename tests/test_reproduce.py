@@ -375,9 +375,10 @@ def test_sections_map_modules_exist_and_readme_is_generated(tmp_path):
     copy.write_text(readme.replace(paper.sections_markdown(), "| stale |"))
     assert paper.update_readme(copy) and copy.read_text() == readme and not paper.update_readme(copy)
     (tmp_path / "01_scenario.ipynb").write_text("{}")
-    (tmp_path / "09_results.ipynb").write_text("{}")
+    (tmp_path / "10_results.ipynb").write_text("{}")
     t = paper.sections_table(tmp_path).set_index("section")["notebook"]
-    assert t["II-A, II-B"] == "01_scenario.ipynb" and t["V"] == "09_results.ipynb" and t["III"] == "(planned)"
+    assert t["II-A, II-B"] == "01_scenario.ipynb" and t["V-B-1"] == "10_results.ipynb" and t["III"] == "(planned)"
+    assert t["V-A"] == "(planned)"  # one notebook number per row: 10_results is not 09's
 
 
 def test_errata_table_reads_every_file():

@@ -15,7 +15,7 @@ Which runs each label reads (paper/errata/grid-baselines.toml, grid-sweeps.toml)
 * ``tab:ablation`` (Table IV): Full (= ``ours-mb``), No-BR, No-LM, No-KH;
 * ``fig:ablation`` (Fig. 9): ``ours-mb`` at kappa in :data:`KAPPAS` and at branches x rollout length in
   :data:`BRANCHES` x :data:`ROLLOUT_LENGTHS`; the cell at the paper's values (kappa = 1, 4 branches,
-  T = 10) is the Full run itself.
+  T = 10) is the Full run itself. The smoke profile sweeps :data:`SMOKE_SWEEP` (fewer values, same code).
 
 Main comparisons use ``Profile.seeds`` seeds (0, 1, ...), sweeps ``Profile.sweep_seeds``.
 """
@@ -41,6 +41,8 @@ KAPPAS = (0, 1, 2, 3)
 BRANCHES = (1, 2, 4, 8)
 ROLLOUT_LENGTHS = (5, 10, 20)
 _FULL = {"branches": 4, "T": 10}  # RolloutConfig defaults: the Full cell of Fig. 9(b)
+#: The smoke profile (CI) sweeps each axis over fewer values: enough for every Fig. 9 panel and trend check.
+SMOKE_SWEEP = {"kappa": (0, 1, 2), "branches": (1, 4), "T": (5, 10)}
 
 
 def _frozen(d: Mapping[str, Any] | None) -> tuple:
@@ -142,7 +144,10 @@ def _ablation_table(profile, scenario):
 def _sweeps(profile, scenario):
     seeds = _sweep(profile)
     out = []
-    for k in KAPPAS:
+    small = profile == "smoke"
+    kappas, branches, lengths = (SMOKE_SWEEP["kappa"], SMOKE_SWEEP["branches"], SMOKE_SWEEP["T"]) if small \
+        else (KAPPAS, BRANCHES, ROLLOUT_LENGTHS)
+    for k in kappas:
         if k == 0:
             out += _runs(["no-kh"], seeds, profile, scenario)
         elif k == 1:
@@ -150,8 +155,8 @@ def _sweeps(profile, scenario):
         else:  # the environment must provide k neighbour blocks (paper/errata/grid-sweeps.toml)
             out += [RunSpec.make("ours-mb", s, scenario=scenario, profile=profile,
                                  profile_overrides={"env_options": {"kappa": k}}) for s in seeds]
-    for b in BRANCHES:
-        for t in ROLLOUT_LENGTHS:
+    for b in branches:
+        for t in lengths:
             cell = {"branches": b, "T": t}
             out += _runs(["ours-mb"], seeds, profile, scenario, **({} if cell == _FULL else cell))
     return out

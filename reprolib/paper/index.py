@@ -34,16 +34,33 @@ SECTIONS: tuple[dict, ...] = (
      "labels": ()},
     {"section": "IV-D, IV-E", "title": "Policy learning, local models and branched rollouts (Algorithm 1)",
      "notebook": "06", "modules": ("reprolib.learners.ppo", "reprolib.learners.model", "reprolib.learners.rollout",
-                                   "reprolib.learners.algorithm"), "labels": ("fig:triangular",)},
+                                   "reprolib.learners.algorithm"), "labels": ()},
     {"section": "Appendices A-C", "title": "Theory: model-based bound, xi-dependence, Theorems 1-4", "notebook": "07",
      "modules": ("reprolib.theory",), "labels": ()},
     {"section": "II-F, III", "title": "Decision sensitivity of (P): paper vs coupled preset, energy terms",
      "notebook": "08", "modules": ("reprolib.sensitivity", "reprolib.system.scoring", "reprolib.scenario"),
      "labels": ()},
-    {"section": "V", "title": "Results: convergence, CDFs, Tables III-IV, losses, trajectories, parameters",
-     "notebook": "09+", "modules": ("reprolib.learners.train", "reprolib.figures", "reprolib.paper"),
-     "labels": ("fig:convergence", "fig:comparison", "tab:sota", "tab:ablation", "fig:q_loss", "fig:traj",
-                "fig:ablation")},
+    {"section": "V-A", "title": "SOTA competitors: Song's SCA, Qin's Dinkelbach-BCD, Wu's MATD3, Yang's DRL-SCA", "notebook": "09",
+     "modules": ("reprolib.competitors",), "labels": ()},
+    {"section": "V-B-1", "title": "Convergence, model-free and model-based (Fig. 5)", "notebook": "10",
+     "modules": ("reprolib.experiments", "reprolib.paper.section5"), "labels": ("fig:convergence",)},
+    {"section": "V-B-2", "title": "CDFs of throughput, energy, data rate, EE (Fig. 6)", "notebook": "11",
+     "modules": ("reprolib.paper.section5",), "labels": ("fig:comparison",)},
+    {"section": "V-B-3", "title": "Comparison with the SOTA at training checkpoints (Table III)", "notebook": "12",
+     "modules": ("reprolib.paper.section5",), "labels": ("tab:sota",)},
+    {"section": "V-B-4", "title": "Ablation: Full, No-BR, No-LM, No-KH (Table IV)", "notebook": "13",
+     "modules": ("reprolib.paper.section5",), "labels": ("tab:ablation",)},
+    {"section": "V-B-5", "title": "Policy and total loss of UAVs 1, 5, 10 (Fig. 7)", "notebook": "14",
+     "modules": ("reprolib.paper.section5",), "labels": ("fig:q_loss",)},
+    {"section": "V-B-6", "title": "Trajectories and the zigzag measures (Fig. 8)", "notebook": "15",
+     "modules": ("reprolib.paper.section5",), "labels": ("fig:traj",)},
+    {"section": "V-B-7", "title": "Parameter analysis: kappa, branches x rollout length (Fig. 9)", "notebook": "16",
+     "modules": ("reprolib.paper.section5",), "labels": ("fig:ablation",)},
+    {"section": "I, IV", "title": "Table I from claims.toml, Fig. 3 from the code, Fig. 4's kernels", "notebook": "17",
+     "modules": ("reprolib.paper.claims", "reprolib.learners.algorithm", "reprolib.theory.mdp"),
+     "labels": ("tab:com", "fig:triangular")},
+    {"section": "V, VI", "title": "A verdict for every claim, and the reproduction report", "notebook": "18",
+     "modules": ("reprolib.paper.verdicts", "reprolib.paper.report"), "labels": ()},
 )
 
 
@@ -61,10 +78,7 @@ def sections_table(notebooks_dir: str | os.PathLike | None = None) -> pd.DataFra
     rows = []
     for s in SECTIONS:
         num = s["notebook"]
-        if num.endswith("+"):
-            files = [p.name for p in have if int(p.name[:2]) >= int(num[:-1])]
-        else:
-            files = [p.name for p in have if p.name.startswith(f"{num}_")]
+        files = [p.name for p in have if p.name.startswith(f"{num}_")]
         rows.append({"section": s["section"], "title": s["title"], "notebook": ", ".join(files) or "(planned)",
                      "modules": ", ".join(s["modules"]), "labels": ", ".join(s["labels"])})
     return pd.DataFrame(rows)
@@ -79,7 +93,7 @@ def sections_markdown() -> str:
     """``SECTIONS`` as the Markdown table of ``paper/README.md`` (paper | notebook | modules | regenerates)."""
     lines = ["| paper | notebook | modules | regenerates |", "| --- | --- | --- | --- |"]
     for s in SECTIONS:
-        nb = f"`{s['notebook'][:-1]}_*` and later" if s["notebook"].endswith("+") else f"`{s['notebook']}_*`"
+        nb = f"`{s['notebook']}_*`"
         mods = ", ".join(f"`{m}`" for m in s["modules"])
         labels = ", ".join(f"`{x}`" for x in s["labels"])
         lines.append(f"| {s['section']} {s['title']} | {nb} | {mods} | {labels} |")

@@ -15,7 +15,7 @@ from .mdp import Instance, NetworkedMDP
 from .results import RESULTS
 from .search import random_instance
 
-__all__ = ["base_instances", "sweep", "sweep_T", "sweep_gamma", "sweep_kappa", "sweep_xi", "summarise"]
+__all__ = ["base_instances", "coupling_scaled", "sweep", "sweep_T", "sweep_gamma", "sweep_kappa", "sweep_xi", "summarise"]
 
 
 def base_instances(count: int, seed: int, **fixed) -> list[Instance]:
@@ -58,17 +58,20 @@ def sweep_kappa(bases, kappas=(0, 1, 2, 3, 4, 5)) -> pd.DataFrame:
                                                 "thm4_policy_gradient", "thm4_policy_gradient_corrected"])
 
 
-def sweep_xi(bases, scales=(0.0, 0.05, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0)) -> pd.DataFrame:
-    """Corollary 1 against the coupling strength: every ``c_i`` and the common shock scaled by ``s``.
+def coupling_scaled(inst: Instance, s: float) -> Instance:
+    """``inst`` with every ``c_i`` and the common shock scaled by ``s`` (0: the independent system).
 
     The base's relative couplings are kept (``c_i = s * c_i^base / max c^base``, shock ``= s/2``) so that
     ``xi`` grows with ``s`` from 0.
     """
-    def make(inst: Instance, s: float) -> Instance:
-        c = inst.coupling / inst.coupling.max() if inst.coupling.max() > 0 else np.ones(inst.n)
-        g = inst.shock_logits if inst.shock_logits is not None else np.zeros((inst.m**inst.n,) * 2)
-        return inst.replace(coupling=np.clip(s * c, 0, 1), shock=float(s / 2), shock_logits=g)
-    return sweep(bases, "coupling", list(scales), ["cor1_xi", "cor1_xi_corrected"], make=make)
+    c = inst.coupling / inst.coupling.max() if inst.coupling.max() > 0 else np.ones(inst.n)
+    g = inst.shock_logits if inst.shock_logits is not None else np.zeros((inst.m**inst.n,) * 2)
+    return inst.replace(coupling=np.clip(s * c, 0, 1), shock=float(s / 2), shock_logits=g)
+
+
+def sweep_xi(bases, scales=(0.0, 0.05, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0)) -> pd.DataFrame:
+    """Corollary 1 against the coupling strength (:func:`coupling_scaled`)."""
+    return sweep(bases, "coupling", list(scales), ["cor1_xi", "cor1_xi_corrected"], make=coupling_scaled)
 
 
 def summarise(df: pd.DataFrame) -> pd.DataFrame:
