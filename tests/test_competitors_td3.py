@@ -201,4 +201,5 @@ def test_td3_learns_pendulum_to_the_published_td3_return():
     agent_rows = rec.agents
     assert agent_rows["value_loss"].notna().any()
     returns = offpolicy.evaluate_returns(rec, lambda: gym.make("Pendulum-v1"), episodes=10, seed=123)
+    print(f"TD3 Pendulum-v1 after 20 096 steps: mean return {np.mean(returns):.1f} over 10 episodes")
     assert np.mean(returns) >= -195.99 - 119.03, returns
