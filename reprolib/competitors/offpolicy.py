@@ -37,9 +37,8 @@ import torch
 
 from ..learners.algorithm import _accumulate
 from ..learners.learner import Learner, seed_int
-from ..learners.policy import reference_returns
-from ..learners.train import (RunRecord, _resolve_profile, _save_checkpoint, _write_csv, make_uav_core,
-                              open_run_folder, run_config)
+from ..learners.train import (EpisodeBar, RunRecord, _resolve_profile, _save_checkpoint, _write_csv, crossed,
+                              evaluation_point, make_uav_core, open_run_folder, run_config)
 from ..learners.vec import make_core
 from ..provenance import atomic_write_bytes
 from ..validation import ConfigError
@@ -131,10 +130,7 @@ def _run(adapter_factory, cfg, env_fn, scn, prof, seed, config, out_path, ckpt, 
             adapter = adapter_factory(core, scn)
         ep_rows, ag_rows, slot_rows, ref_rows = ckpt["episodes"], ckpt["agents"], ckpt["slots"], ckpt["references"]
         timing.update(ckpt.get("timing", {}))
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=iterations * epi, initial=st["iteration"] * epi, desc=config["method"], unit="ep")
+    bar = EpisodeBar(progress, iterations * epi, st["iteration"] * epi, config["method"])
 
     def checkpoint():
         if out_path is None:
@@ -148,9 +144,6 @@ def _run(adapter_factory, cfg, env_fn, scn, prof, seed, config, out_path, ckpt, 
                           "timing": dict(timing)}, out_path / "checkpoint.pt")
         atomic_write_bytes(out_path / "timing.json", json.dumps(timing, indent=2).encode())
 
-    def crossed(every, before, after):
-        return bool(every) and after // every > before // every
-
     while st["iteration"] < iterations:
         t0 = time.perf_counter()
         it = st["iteration"]
@@ -163,19 +156,12 @@ def _run(adapter_factory, cfg, env_fn, scn, prof, seed, config, out_path, ckpt, 
         ag_rows.extend({"episode": ep["episode"], **a} for a in agents)
         before, after, last = it * epi, (it + 1) * epi, it + 1 == iterations
         if last or crossed(prof.eval_every, before, after):
-            ev = Learner.evaluate(_Evaluator(agent, eval_adapter, eval_core), eval_core, seed=seed_int(seed, 2000))
-            slot_rows.extend({"episode": ep["episode"], **r} for r in ev)
-            if refs is None:
-                refs = reference_returns(eval_core, seed_int(seed, 2000))
-            ref_rows.append({"episode": ep["episode"], "eval_return": float(sum(r["reward"] for r in ev)),
-                             **{f"{k}_return": v for k, v in refs.items()}})
-        if bar is not None:
-            bar.update(epi)
-            bar.set_postfix(ret=f"{ep['return']:.4g}")
+            refs = evaluation_point(_Evaluator(agent, eval_adapter, eval_core), eval_core, seed, ep["episode"],
+                                    slot_rows, ref_rows, refs)
+        bar.update(epi, ep["return"])
         if last or crossed(prof.checkpoint_every, before, after):
             checkpoint()
-    if bar is not None:
-        bar.close()
+    bar.close()
     return OffPolicyRecord(episodes=pd.DataFrame(ep_rows), agents=pd.DataFrame(ag_rows),
                            slots=pd.DataFrame(slot_rows), config=config, out=out_path,
                            references=pd.DataFrame(ref_rows), agent=agent, adapter_factory=adapter_factory)

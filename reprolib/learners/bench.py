@@ -38,7 +38,7 @@ from .methods import get_method
 from .reference import LoopActorCritic
 from ..profiles import PROFILES
 from .learner import Learner, seed_int
-from .train import _save_checkpoint, make_uav_core
+from .train import _save_checkpoint, crossed, make_uav_core
 
 __all__ = ["run", "format", "paper_run", "gemm_peak"]
 
@@ -89,9 +89,8 @@ def _measure(method: str, num_envs: int, steady: int) -> dict:
     t0 = time.perf_counter()
     lr.evaluate(eval_core, seed=seed_int(0, 2000))
     t_eval = time.perf_counter() - t0
-    every = prof.eval_every  # as in train._run: after the last iteration and where a multiple is crossed
-    n_eval = sum(1 for it in range(1, iterations + 1)
-                 if it == iterations or (every and (it * epi) // every > ((it - 1) * epi) // every))
+    n_eval = sum(1 for it in range(1, iterations + 1)  # as in train._run
+                 if it == iterations or crossed(prof.eval_every, (it - 1) * epi, it * epi))
     tw = float(np.median(t_warm)) if t_warm else 0.0
     ts = float(np.median(t_steady))
     total = n_warm * tw + (iterations - n_warm) * ts + n_eval * t_eval

@@ -248,6 +248,49 @@ def _build_core(env_fn, scenario, batch: int, seed: int, env_options: dict):
     return make_core(env_fn, batch)
 
 
+class EpisodeBar:
+    """The training loops' progress bar over episodes (tqdm), or nothing with ``show=False``."""
+
+    def __init__(self, show: bool, total: int, initial: int, desc: str):
+        self.bar = None
+        if show:
+            from tqdm.auto import tqdm
+            self.bar = tqdm(total=total, initial=initial, desc=desc, unit="ep")
+
+    def update(self, episodes: int, ret: float) -> None:
+        if self.bar is not None:
+            self.bar.update(episodes)
+            self.bar.set_postfix(ret=f"{ret:.4g}")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def crossed(every: int, before: int, after: int) -> bool:
+    """A multiple of ``every`` episodes was reached during an iteration (episodes ``(before, after]``)."""
+    return bool(every) and after // every > before // every
+
+
+def evaluation_point(evaluator, eval_core, seed: int, episode: int, slot_rows: list, ref_rows: list,
+                     refs: dict | None) -> dict:
+    """Record one evaluation point of a run (the learners' and the off-policy competitors' loops).
+
+    Runs :meth:`Learner.evaluate` of ``evaluator`` (an object with the learner's ``evaluate`` interface) on
+    ``eval_core`` with episode seed ``seed_int(seed, 2000)``, appends its per-slot rows (tagged ``episode``)
+    to ``slot_rows`` and its return, with the reference policies' returns, to ``ref_rows``. ``refs``: the
+    references' returns computed at an earlier point (None: computed here; they depend only on the seed, so
+    they are regenerated on resume, never checkpointed). Returns ``refs``.
+    """
+    ev = Learner.evaluate(evaluator, eval_core, seed=seed_int(seed, 2000))
+    slot_rows.extend({"episode": episode, **r} for r in ev)
+    if refs is None:
+        refs = reference_returns(eval_core, seed_int(seed, 2000))
+    ref_rows.append({"episode": episode, "eval_return": float(sum(r["reward"] for r in ev)),
+                     **{f"{k}_return": v for k, v in refs.items()}})
+    return refs
+
+
 def _run(cfg: MethodConfig, env_fn, scenario, prof: Profile, seed: int, config: dict, out_path, ckpt,
          progress: bool):
     core = _build_core(env_fn, scenario, prof.num_envs, seed_int(seed, 10), prof.env_options)
@@ -264,10 +307,7 @@ def _run(cfg: MethodConfig, env_fn, scenario, prof: Profile, seed: int, config: 
     timing = {"seconds": 0.0, "iterations": 0}
     if ckpt is not None:  # wall time up to the checkpoint (iterations after it are redone, not counted)
         timing.update(ckpt.get("timing", {}))
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=iterations * epi, initial=learner.iteration * epi, desc=cfg.name, unit="ep")
+    bar = EpisodeBar(progress, iterations * epi, learner.iteration * epi, cfg.name)
 
     def checkpoint():
         if out_path is None:
@@ -282,10 +322,6 @@ def _run(cfg: MethodConfig, env_fn, scenario, prof: Profile, seed: int, config: 
                          out_path / "checkpoint.pt")
         atomic_write_bytes(out_path / "timing.json", json.dumps(timing, indent=2).encode())
 
-    def crossed(every: int, before: int, after: int) -> bool:
-        """A multiple of ``every`` episodes was reached during the iteration (episodes before, after]."""
-        return bool(every) and after // every > before // every
-
     while learner.iteration < iterations:
         t0 = time.perf_counter()
         ep, agents = run_iteration(learner)
@@ -297,23 +333,15 @@ def _run(cfg: MethodConfig, env_fn, scenario, prof: Profile, seed: int, config: 
         last = it == iterations
         before, after = (it - 1) * epi, it * epi  # episodes completed before / after this iteration
         if last or crossed(prof.eval_every, before, after):
-            ev = learner.evaluate(eval_core, seed=seed_int(seed, 2000))
-            slot_rows.extend({"episode": ep["episode"], **r} for r in ev)
-            if refs is None:  # regenerated on resume (same seed), never checkpointed
-                refs = reference_returns(eval_core, seed_int(seed, 2000))
-            ref_rows.append({"episode": ep["episode"], "eval_return": float(sum(r["reward"] for r in ev)),
-                             **{f"{k}_return": v for k, v in refs.items()}})
+            refs = evaluation_point(learner, eval_core, seed, ep["episode"], slot_rows, ref_rows, refs)
             if out_path is not None:  # rewritten identically if the iteration is redone after a resume
                 _save_checkpoint({"ac": learner.ac.state_dict(), "episode": ep["episode"],
                                   "iteration": learner.iteration},
                                  out_path / POLICY_DIR / f"{ep['episode']}.pt")
-        if bar is not None:
-            bar.update(epi)
-            bar.set_postfix(ret=f"{ep['return']:.4g}")
+        bar.update(epi, ep["return"])
         if last or crossed(prof.checkpoint_every, before, after):
             checkpoint()
-    if bar is not None:
-        bar.close()
+    bar.close()
     e, a, s = _frames(ep_rows, ag_rows, slot_rows)
     return RunRecord(episodes=e, agents=a, slots=s, config=config, out=out_path, references=pd.DataFrame(ref_rows))
 
