@@ -12,7 +12,7 @@ import reprolib
 from reprolib.cli import main
 from reprolib.env.pz import parallel_env
 from reprolib.learners.learner import seed_int
-from reprolib.learners.policy import EVAL_STREAM, evaluate, load_policy
+from reprolib.learners.policy import EVAL_STREAM, evaluate, load_policy, reference_returns
 from reprolib.validation import ConfigError
 
 
@@ -101,3 +101,98 @@ def test_policies_saved_at_every_evaluation_can_be_evaluated(tmp_path):
     assert a["return"].iloc[0] != b["return"].iloc[0]
     with pytest.raises(ConfigError, match="nope.pt is missing"):
         load_policy(out, checkpoint=out / "nope.pt")
+
+
+def _pettingzoo_evaluation(run_dir, episodes: int, seed: int, deterministic: bool = True,
+                           checkpoint=None) -> pd.DataFrame:
+    """The held-out evaluation written out on the public per-step APIs: ``Policy.act`` on the PettingZoo env,
+    one episode at a time, and :func:`reference_returns` on a one-copy core per episode (the implementation
+    ``evaluate`` had before it was batched)."""
+    from reprolib.env.core import COPY_INFO_KEYS
+    from reprolib.learners.train import make_uav_core
+
+    pol = load_policy(run_dir, seed=seed, checkpoint=checkpoint)
+    env = parallel_env(pol.scenario, **pol.env_options)
+    rows = []
+    for k in range(episodes):
+        s = seed_int(seed, EVAL_STREAM, k)
+        obs, _ = env.reset(seed=s)
+        pol.reset()
+        row, sums = {"episode": k, "env_seed": s, "return": 0.0}, {}
+        while env.agents:
+            gs = env.state() if pol.learner.cfg.actor_input == "global" else None
+            obs, rew, _, _, infos = env.step(pol.act(obs, deterministic=deterministic, global_state=gs))
+            row["return"] += float(sum(rew.values()))
+            for u, info in enumerate(infos.values()):
+                for key, v in info.items():
+                    if np.ndim(v) == 0 and ("bits" in key or key.endswith("_j")) and (u == 0 or key not in COPY_INFO_KEYS):
+                        sums[key] = sums.get(key, 0.0) + float(v)
+        refs = reference_returns(make_uav_core(1, 0, pol.scenario, **pol.env_options), s)
+        row.update({f"{n}_return": v for n, v in refs.items()})
+        row.update(sums, ee_bits_per_j=sums["throughput_bits"] / sums["energy_total_j"])
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+@pytest.mark.parametrize("deterministic", [True, False])
+def test_batched_evaluation_equals_the_pettingzoo_loop(run_dir, tmp_path, deterministic):
+    out, _ = run_dir
+    got = evaluate(out, episodes=3, seed=3, deterministic=deterministic, out=tmp_path / "e.csv")
+    want = _pettingzoo_evaluation(out, 3, 3, deterministic)
+    assert list(got.columns) == list(want.columns)
+    # the actor's float32 kernels differ between batch sizes 1 and 3 in the last bits (relative ~1e-8 seen)
+    pd.testing.assert_frame_equal(got, want, check_exact=False, rtol=1e-6, atol=0)
+    assert got["return"].nunique() == 3
+
+
+def test_batched_evaluation_of_a_global_state_actor(tmp_path):
+    out = tmp_path / "cppo"
+    torch.set_num_threads(1)
+    reprolib.train("cppo", profile="smoke", seed=0, out=out, profile_overrides={"episodes": 1, "steps": 10})
+    got = evaluate(out, episodes=2, seed=1, out=tmp_path / "e.csv")
+    pd.testing.assert_frame_equal(got, _pettingzoo_evaluation(out, 2, 1), check_exact=False, rtol=1e-6, atol=0)
+
+
+def test_reference_table_is_computed_once_and_equals_the_one_copy_references(run_dir, tmp_path):
+    from reprolib.learners.policy import reference_table
+    from reprolib.learners.train import make_uav_core
+    from reprolib.scenario import Scenario
+
+    out, _ = run_dir
+    seeds = [seed_int(3, EVAL_STREAM, k) for k in range(3)]
+    table = reference_table(Scenario.preset("paper"), seeds)
+    assert list(table.columns) == ["env_seed", "random_return", "straight_line_return"]
+    for s, row in zip(seeds, table.itertuples()):
+        one = reference_returns(make_uav_core(1, 0), s)
+        assert row.env_seed == s
+        assert row.random_return == pytest.approx(one["random"], rel=1e-9)
+        assert row.straight_line_return == pytest.approx(one["straight_line"], rel=1e-9)
+    given = evaluate(out, episodes=3, seed=3, references=table, out=tmp_path / "a.csv")
+    pd.testing.assert_frame_equal(given, evaluate(out, episodes=3, seed=3, out=tmp_path / "b.csv"))
+    with pytest.raises(ConfigError, match="references lack env_seed"):
+        evaluate(out, episodes=4, seed=3, references=table, out=tmp_path / "c.csv")
+    with pytest.raises(ValueError, match="batch 1"):
+        reference_returns(make_uav_core(2, 0), seeds[0])
+
+
+def test_store_evaluations_table_equals_per_policy_pettingzoo_evaluations(tmp_path):
+    """``experiments.execute.evaluations`` (batched, references once per run) gives the table of the sequential
+    per-policy evaluation, every saved policy on the same held-out episodes."""
+    from reprolib import methods
+    from reprolib.experiments import RunSpec
+    from reprolib.experiments import execute as execute_mod
+    from reprolib.experiments.store import eval_episodes
+    from reprolib.learners.train import policy_snapshots
+
+    over = {"episodes": 2, "steps": 10, "eval_every": 1}
+    spec = RunSpec.make("dppo", 2, profile="smoke", profile_overrides=over)
+    out = tmp_path / "run"
+    torch.set_num_threads(1)
+    rec = methods.run("dppo", profile="smoke", seed=2, out=out, profile_overrides=over)
+    got = execute_mod.evaluations(spec, out, rec)
+    n = eval_episodes("smoke")
+    want = pd.concat([_pettingzoo_evaluation(out, n, 2, checkpoint=p).assign(policy_episode=ep)
+                      for ep, p in policy_snapshots(out).items()], ignore_index=True)
+    want = want[["policy_episode", *[c for c in want.columns if c != "policy_episode"]]]
+    assert sorted(got.policy_episode.unique()) == [0, 1] and len(got) == 2 * n
+    pd.testing.assert_frame_equal(got, want, check_exact=False, rtol=1e-6, atol=0)

@@ -63,7 +63,8 @@ def evaluations(spec: RunSpec, out: Path, rec) -> "pd.DataFrame":
 
     * a PPO learner: every policy the run saved at an evaluation point
       (:func:`reprolib.learners.train.policy_snapshots`; column ``policy_episode``, the training episode it
-      followed; the largest is the final policy) through :func:`reprolib.learners.policy.evaluate`;
+      followed; the largest is the final policy) through :func:`reprolib.learners.policy.evaluate`, with the
+      reference returns computed once (:func:`reprolib.learners.policy.reference_table`);
     * an off-policy competitor (``matd3``, ``drl-sca``): its final agent, deterministic, through
       :func:`reprolib.competitors.offpolicy.evaluation_slots` (the same episode sums);
     * a solver: its final plan on the same episodes' stochastic channels
@@ -72,14 +73,16 @@ def evaluations(spec: RunSpec, out: Path, rec) -> "pd.DataFrame":
     import pandas as pd
 
     from ..learners.learner import seed_int
-    from ..learners.policy import EVAL_STREAM, evaluate
+    from ..learners.policy import EVAL_STREAM, evaluate, reference_table
     from ..learners.train import policy_snapshots
     from ..scenario import Scenario
 
     n = eval_episodes(spec.profile)
     seeds = [seed_int(spec.seed, EVAL_STREAM, k) for k in range(n)]
     if code_kind(spec.method) == "learner":
-        parts = [evaluate(out, episodes=n, seed=spec.seed, checkpoint=path,
+        # the reference returns depend on the episodes only: once for all the run's policies
+        refs = reference_table(Scenario.preset(spec.scenario), seeds, resolved_profile(spec).env_options)
+        parts = [evaluate(out, episodes=n, seed=spec.seed, checkpoint=path, references=refs,
                           out=out / f"evaluation-{ep}.csv").assign(policy_episode=ep)
                  for ep, path in policy_snapshots(out).items()]
         df = pd.concat(parts, ignore_index=True)

@@ -4,10 +4,12 @@
   ``scenario.toml``, ``checkpoint.pt``) as a :class:`Policy`: ``policy.act(observations)`` maps a PettingZoo
   observation dict to an action dict, deterministically (the mode) or sampled, carrying the recurrent state.
 * :func:`evaluate` (``reprolib evaluate RUN_DIR``) runs the policy for ``episodes`` episodes on held-out
-  environment seeds derived from ``seed`` and writes one row per episode (return, per-slot metric sums,
-  energy efficiency) next to the returns of the two reference policies on the same seeds.
+  environment seeds derived from ``seed`` (all of them as one batch of the core) and writes one row per
+  episode (return, per-slot metric sums, energy efficiency) next to the returns of the two reference
+  policies on the same seeds.
 * :func:`reference_returns`: the random policy (uniform actions) and, on the UAV env, the straight-line
-  heuristic (:class:`reprolib.env.policies.HeuristicPolicy`), on one environment seed.
+  heuristic (:class:`reprolib.env.policies.HeuristicPolicy`), on one environment seed;
+  :func:`reference_table` the same for many seeds in one batch (once per run, for all its policies).
 """
 from __future__ import annotations
 
@@ -24,29 +26,51 @@ from reprolib.validation import ConfigError, check_int
 from .config import MethodConfig, NetConfig, ModelConfig, PPOConfig, RolloutConfig
 from .learner import Learner, seed_int
 
-__all__ = ["Policy", "load_policy", "evaluate", "reference_returns", "EVAL_STREAM"]
+__all__ = ["Policy", "load_policy", "evaluate", "reference_returns", "reference_table", "EVAL_STREAM"]
 
 #: Seed stream of held-out evaluation episodes (training resets use 1000 + iteration, its evaluation 2000).
 EVAL_STREAM = 3000
 
 
-def _random_actions(core, rng: np.random.Generator) -> np.ndarray:
-    shape = (core.batch, core.num_agents)
+def _random_actions(core, rngs: list[np.random.Generator]) -> np.ndarray:
+    """Uniform actions for every copy of ``core``; copy ``b`` draws its ``[1, U, ...]`` block from ``rngs[b]``."""
+    shape = (1, core.num_agents)
     if core.action_kind == "discrete":
-        return rng.integers(0, core.num_actions, shape)
-    return rng.uniform(-1.0, 1.0, shape + (core.act_dim,)).astype(np.float32)
+        return np.concatenate([g.integers(0, core.num_actions, shape) for g in rngs])
+    return np.concatenate([g.uniform(-1.0, 1.0, shape + (core.act_dim,)) for g in rngs]).astype(np.float32)
 
 
-def _episode_return(core, act, seed: int, max_steps: int = 10_000) -> float:
-    """Sum over agents and slots of the rewards of copy 0's first episode from ``reset(seed)``."""
-    obs = core.reset(seed=seed)
-    total = 0.0
+def _episode_returns(core, act, reset_seed, max_steps: int = 10_000) -> np.ndarray:
+    """Per copy: the sum over agents and slots of the rewards of the copy's first episode from ``reset(reset_seed)``."""
+    obs = core.reset(seed=reset_seed)
+    total, live = np.zeros(core.batch), np.ones(core.batch, bool)
     for _ in range(core.horizon or max_steps):
         obs, r, done, _ = core.step(act(obs))
-        total += float(np.asarray(r, np.float64)[0].sum())
-        if bool(np.asarray(done)[0]):
+        total[live] += np.asarray(r, np.float64)[live].sum(-1)
+        live &= ~np.asarray(done, bool)
+        if not live.any():
             break
     return total
+
+
+def _copy_seeds(seeds) -> list[np.random.SeedSequence]:
+    """Per-copy seed sequences under which copy ``b`` of a batched core draws what a one-copy core reset with
+    ``seeds[b]`` (the PettingZoo env's ``reset(seed=...)``) draws."""
+    from reprolib.env.streams import copy_seed_sequences
+
+    return [copy_seed_sequences(int(s), 1)[0] for s in seeds]
+
+
+def _reference_rows(core, seeds, reset_seed) -> dict[str, np.ndarray]:
+    """Returns of the reference policies on the ``core.batch`` episodes from ``core.reset(reset_seed)``;
+    copy ``b``'s random policy draws from its own generator, seeded by ``seeds[b]``."""
+    rngs = [np.random.default_rng(seed_int(s, 1)) for s in seeds]
+    out = {"random": _episode_returns(core, lambda _obs: _random_actions(core, rngs), reset_seed)}
+    if hasattr(core, "plan"):  # the UAV core: straight line, equal time shares, aligned RIS
+        from reprolib.env.policies import HeuristicPolicy
+
+        out["straight_line"] = _episode_returns(core, HeuristicPolicy(core), reset_seed)
+    return out
 
 
 def reference_returns(core, seed: int) -> dict[str, float]:
@@ -55,13 +79,36 @@ def reference_returns(core, seed: int) -> dict[str, float]:
     ``random``: uniform actions in [-1, 1] (or uniform discrete choices), own generator seeded by ``seed``;
     ``straight_line``: :class:`reprolib.env.policies.HeuristicPolicy` (UAV env only).
     """
-    rng = np.random.default_rng(seed_int(seed, 1))
-    out = {"random": _episode_return(core, lambda _obs: _random_actions(core, rng), seed)}
-    if hasattr(core, "plan"):  # the UAV core: straight line, equal time shares, aligned RIS
-        from reprolib.env.policies import HeuristicPolicy
+    if core.batch != 1:
+        raise ValueError(f"reference_returns needs a core with batch 1 (got batch = {core.batch}); "
+                         "reference_table evaluates many seeds in one batch")
+    return {k: float(v[0]) for k, v in _reference_rows(core, [seed], seed).items()}
 
-        out["straight_line"] = _episode_return(core, HeuristicPolicy(core), seed)
-    return out
+
+def _separable(env_options: dict) -> bool:
+    """Copies of a batched UAV core are independent episodes (not with one shared random stream)."""
+    return dict(env_options).get("rng_streams", "per-copy") != "shared"
+
+
+def reference_table(scenario, seeds, env_options=None) -> pd.DataFrame:
+    """:func:`reference_returns` of the UAV env on every environment seed of ``seeds``, in one batch.
+
+    The reference returns depend only on the scenario, the environment options and the episode's seed,
+    so a run computes them once for all the policies it evaluates (``evaluate(references=...)``).
+    Columns ``env_seed``, ``random_return``, ``straight_line_return``; row ``k`` equals
+    ``reference_returns(UavMecCore(scenario, batch=1, **env_options), seeds[k])`` to float tolerance.
+    """
+    from .train import make_uav_core
+
+    opts = dict(env_options or {})
+    seeds = [int(s) for s in seeds]
+    groups = [seeds] if _separable(opts) else [[s] for s in seeds]
+    cols: dict[str, list] = {"env_seed": seeds}
+    for g in groups:
+        core = make_uav_core(len(g), 0, scenario, **opts)
+        for k, v in _reference_rows(core, g, _copy_seeds(g)).items():
+            cols.setdefault(f"{k}_return", []).extend(float(x) for x in v)
+    return pd.DataFrame(cols)
 
 
 def _method_config(d: dict) -> MethodConfig:
@@ -171,46 +218,84 @@ def load_policy(run_dir, *, seed: int = 0, checkpoint=None) -> Policy:
     return pol
 
 
+def _policy_rows(pol: Policy, seeds: list[int], deterministic: bool) -> list[dict]:
+    """One row per episode of ``pol`` on a batched UAV core whose copy ``b`` is the PettingZoo env after
+    ``reset(seed=seeds[b])``: ``return`` and the episode sums of :func:`evaluate`.
+
+    Each sum accumulates the same float64 additions, in the same order (slot by slot, agent by agent),
+    as the PettingZoo loop (``return += sum(rewards.values())``, ``sums[key] += info[agent][key]``).
+    """
+    from reprolib.env.core import COPY_INFO_KEYS
+
+    from .train import make_uav_core
+
+    lr, B = pol.learner, len(seeds)
+    core = make_uav_core(B, 0, pol.scenario, **{**pol.env_options, "auto_reset": False})
+    obs = core.reset(seed=_copy_seeds(seeds))
+    state = lr.ac.initial_state(B)
+    ret, sums = np.zeros(B), {}
+    with torch.no_grad():
+        for _ in range(core.horizon):
+            x = lr.make_x(obs, core=core)
+            out = lr.ac(x, state, generator=pol.generator, deterministic=deterministic)
+            state = out["state"]
+            obs, rew, _, info = core.step(lr.env_action(out["action"]))
+            r = np.asarray(rew, np.float64)
+            slot = np.zeros(B)
+            for u in range(core.num_agents):
+                slot += r[:, u]
+            ret += slot
+            if not sums:  # the keys the PettingZoo infos hold as scalars: per-agent ones first, then per-copy
+                keys = [k for k, v in info.items() if k not in COPY_INFO_KEYS and np.ndim(v) == 2]
+                keys += [k for k, v in info.items() if k in COPY_INFO_KEYS and np.ndim(v) == 1]
+                sums = {k: np.zeros(B) for k in keys if "bits" in k or k.endswith("_j")}
+            for k, acc in sums.items():
+                v = np.asarray(info[k], np.float64)
+                if k in COPY_INFO_KEYS:
+                    acc += v
+                else:
+                    for u in range(core.num_agents):
+                        acc += v[:, u]
+    return [{"return": float(ret[b]), **{k: float(acc[b]) for k, acc in sums.items()}} for b in range(B)]
+
+
 def evaluate(run_dir, *, episodes: int = 10, seed: int = 0, deterministic: bool = True,
-             out=None, checkpoint=None) -> pd.DataFrame:
+             out=None, checkpoint=None, references: pd.DataFrame | None = None) -> pd.DataFrame:
     """Per-episode metrics of a run's policy on held-out seeds, with the reference returns on the same seeds.
 
-    Episode ``k`` resets the PettingZoo env with ``seed_int(seed, EVAL_STREAM, k)`` (never a training
-    or in-training evaluation seed). Columns: ``episode``, ``env_seed``, ``return`` (sum over agents and
+    Episode ``k`` is the PettingZoo env's episode after ``reset(seed=seed_int(seed, EVAL_STREAM, k))`` (never a
+    training or in-training evaluation seed). Columns: ``episode``, ``env_seed``, ``return`` (sum over agents and
     slots), ``random_return``, ``straight_line_return``, the episode sums of the per-agent ``info``
     metrics summed over agents (``throughput_bits``, ``energy_total_j``, ...) and ``ee_bits_per_j``.
     Written to ``out`` (default ``run_dir/evaluation.csv``). ``checkpoint``: which policy
-    (:func:`load_policy`; None: the latest).
-    """
-    from reprolib.env.core import COPY_INFO_KEYS
-    from reprolib.env.pz import parallel_env
+    (:func:`load_policy`; None: the latest). ``references``: a :func:`reference_table` holding these seeds
+    (a run evaluating several policies computes it once); None computes it.
 
+    The episodes run as one batch of the core (copy ``k`` = episode ``k``; the same numbers as stepping the
+    PettingZoo env one episode at a time, to float tolerance). Sampled actions (``deterministic=False``) and
+    shared random streams run one episode at a time, so that the sampling generator's draws follow the
+    episodes in order.
+    """
     check_int("episodes", episodes, low=1)
     check_int("seed", seed, low=0)
     pol = load_policy(run_dir, seed=seed, checkpoint=checkpoint)
-    env = parallel_env(pol.scenario, **pol.env_options)
-    ref_core = pol.learner.core
+    seeds = [seed_int(seed, EVAL_STREAM, k) for k in range(episodes)]
+    if references is None:
+        references = reference_table(pol.scenario, seeds, pol.env_options)
+    refs = references.set_index("env_seed")
+    missing = [s for s in seeds if s not in refs.index]
+    if missing:
+        raise ConfigError(f"references lack env_seed(s) {missing[:3]}{'...' if len(missing) > 3 else ''}: "
+                          "give a reference_table of this evaluation's seeds")
+    groups = [seeds] if deterministic and _separable(pol.env_options) else [[s] for s in seeds]
+    results = [r for g in groups for r in _policy_rows(pol, g, deterministic)]
     rows = []
-    for k in range(episodes):
-        s = seed_int(seed, EVAL_STREAM, k)
-        obs, _ = env.reset(seed=s)
-        pol.reset()
-        row = {"episode": k, "env_seed": s, "return": 0.0}
-        sums: dict[str, float] = {}
-        while env.agents:
-            act = pol.act(obs, deterministic=deterministic,
-                          global_state=env.state() if pol.learner.cfg.actor_input == "global" else None)
-            obs, rew, _, _, infos = env.step(act)
-            row["return"] += float(sum(rew.values()))
-            for u, info in enumerate(infos.values()):
-                for key, v in info.items():  # per-agent metrics summed over agents, per-copy ones once
-                    if np.ndim(v) == 0 and ("bits" in key or key.endswith("_j")) and (u == 0 or key not in COPY_INFO_KEYS):
-                        sums[key] = sums.get(key, 0.0) + float(v)
-        refs = reference_returns(ref_core, s)
-        row.update({f"{n}_return": v for n, v in refs.items()})
-        row.update(sums)
-        if sums.get("energy_total_j", 0.0) > 0 and "throughput_bits" in sums:
-            row["ee_bits_per_j"] = sums["throughput_bits"] / sums["energy_total_j"]
+    for k, (s, res) in enumerate(zip(seeds, results)):
+        row = {"episode": k, "env_seed": s, "return": res.pop("return")}
+        row.update({c: float(refs.at[s, c]) for c in refs.columns})
+        row.update(res)
+        if res.get("energy_total_j", 0.0) > 0 and "throughput_bits" in res:
+            row["ee_bits_per_j"] = res["throughput_bits"] / res["energy_total_j"]
         rows.append(row)
     df = pd.DataFrame(rows)
     path = pathlib.Path(out) if out is not None else pathlib.Path(run_dir) / "evaluation.csv"
