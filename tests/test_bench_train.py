@@ -27,6 +27,25 @@ def test_checkpoint_points_are_where_train_checkpoints(name):
     assert bench._checkpoint_points(PROFILES["paper"], 125, 16)[-1] == 125
 
 
+@pytest.mark.parametrize("name", ["smoke", "quick", "paper"])
+def test_evaluation_points_are_where_train_saves_policies(name):
+    prof = PROFILES[name]
+    iterations = -(-prof.episodes // prof.num_envs)
+    e = prof.eval_every
+    # train._run: after the last iteration and wherever a multiple of eval_every episodes is crossed
+    expected = [it for it in range(1, iterations + 1) if it == iterations
+                or (e and it * prof.num_envs // e > (it - 1) * prof.num_envs // e)]
+    assert bench._checkpoint_points(prof, iterations, prof.num_envs, e) == expected
+    assert len(expected) == {"smoke": 1, "quick": 2, "paper": 8}[name]
+
+
+def test_held_out_evaluation_counts_the_runs_policies_and_checks_both_schedules_agree():
+    torch.set_num_threads(1)
+    r = bench.held_out_evaluation("ours-mf", "quick", episodes=2)
+    assert r["policies"] == 2 and r["episodes_per_policy"] == 2
+    assert r["batched_s"] > 0 and r["one_at_a_time_s"] > 0
+
+
 def _toy_learner(method="ours-mb"):
     core = ParallelVecCore(lambda: SwarmEnv(num_agents=3, kappa=1, horizon=6), 2)
     core.reset(seed=0)

@@ -12,7 +12,9 @@ Measured on one thread (as training runs), side by side in one process:
 * the speedup of the stacked per-agent networks over a Python loop over per-agent modules
   (:class:`reprolib.learners.reference.LoopActorCritic`, the same networks) at acting batch sizes
   (1 and 16 rows) and for one PPO minibatch forward+backward (64 rows), with the stacked version's
-  arithmetic rate (GFLOP/s of its matrix products) to show how close to compute-bound it is.
+  arithmetic rate (GFLOP/s of its matrix products) to show how close to compute-bound it is;
+* the held-out evaluation phase of a quick-profile run, batched against one episode at a time
+  (:func:`held_out_evaluation`).
 """
 from __future__ import annotations
 
@@ -40,7 +42,7 @@ from ..profiles import PROFILES
 from .learner import Learner, seed_int
 from .train import _save_checkpoint, crossed, make_uav_core
 
-__all__ = ["run", "format", "paper_run", "gemm_peak"]
+__all__ = ["run", "format", "paper_run", "gemm_peak", "held_out_evaluation"]
 
 PAPER_EPISODES = 2000
 
@@ -169,9 +171,10 @@ def _count_flops(fn) -> float:
     return float(fc.get_total_flops())
 
 
-def _checkpoint_points(prof, iterations: int, epi: int) -> list[int]:
-    """Iterations (1-based, completed) after which ``train`` writes records and a checkpoint."""
-    every = prof.checkpoint_every
+def _checkpoint_points(prof, iterations: int, epi: int, every: int | None = None) -> list[int]:
+    """Iterations (1-based, completed) after which ``train`` writes records and a checkpoint (or, with
+    ``every = prof.eval_every``, evaluates and saves a policy)."""
+    every = prof.checkpoint_every if every is None else every
     return [it for it in range(1, iterations + 1)
             if it == iterations or (every and (it * epi) // every > ((it - 1) * epi) // every)]
 
@@ -249,8 +252,7 @@ def paper_run(steady: int = 2, method: str = "ours-mb", profile: str = "paper", 
     t0 = time.perf_counter()
     lr.evaluate(eval_core, seed=seed_int(0, 2000))
     t_eval = time.perf_counter() - t0
-    n_eval = sum(1 for it in range(1, iterations + 1) if it == iterations or
-                 (prof.eval_every and (it * epi) // prof.eval_every > ((it - 1) * epi) // prof.eval_every))
+    n_eval = len(_checkpoint_points(prof, iterations, epi, prof.eval_every))
     writing = _record_writing(lr, prof, iterations, epi)
     tw = float(np.median(t_warm)) if t_warm else 0.0
     ts = float(np.median(totals))
@@ -308,6 +310,58 @@ def rate(method: str, profile: str = "paper") -> dict:
         torch.set_num_threads(threads)
     return {"s_per_episode": r["projected_s"] / r["episodes"], "projected_s": r["projected_s"],
             "s_per_iteration": r["s_per_iteration"], "measured_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+
+
+def held_out_evaluation(method: str = "ours-mb", profile: str = "quick", episodes: int | None = None) -> dict:
+    """Seconds of a run's held-out evaluation phase (``experiments.execute.evaluations``): every saved policy
+    (one per in-training evaluation point of ``profile``) on ``eval_episodes(profile)`` episodes.
+
+    ``batched``: the reference returns once (:func:`reprolib.learners.policy.reference_table`) and each policy's
+    episodes as one batch of the core, as the store runs it; ``one_at_a_time``: per policy, episode by episode on
+    a one-copy core with the references recomputed for every episode (the schedule of the PettingZoo loop it
+    replaced, without that adapter's per-step dict overhead, so the ratio is a lower bound). Both on the paper
+    scenario with a freshly initialised actor (the kinematic guard's work depends on the actions; a trained
+    policy's may differ), per-episode results checked equal to float tolerance before the times are trusted.
+    """
+    import pandas as pd
+
+    from ..experiments.store import eval_episodes
+    from ..methods import learner_config
+    from ..scenario import Scenario
+    from . import policy as pm
+
+    prof = PROFILES[profile]
+    n = eval_episodes(profile) if episodes is None else episodes
+    policies = len(_checkpoint_points(prof, math.ceil(prof.episodes / prof.num_envs), prof.num_envs, prof.eval_every))
+    scn = Scenario.paper()
+    core = make_uav_core(1, 0, scn)
+    lr = Learner(apply_overrides(learner_config(method), prof.method_overrides), core, seed=0, steps=1,
+                 total_iterations=1)
+    pol = pm.Policy(lr, [f"uav_{u}" for u in range(core.num_agents)])
+    pol.scenario, pol.env_options = scn, {}
+    seeds = [seed_int(0, pm.EVAL_STREAM, k) for k in range(n)]
+
+    def batched():
+        refs = pm.reference_table(scn, seeds)
+        return refs, [pm._policy_rows(pol, seeds, True) for _ in range(policies)]
+
+    def one_at_a_time():
+        out = []
+        for _ in range(policies):
+            refs = pd.concat([pm.reference_table(scn, [s]) for s in seeds], ignore_index=True)
+            out.append([pm._policy_rows(pol, [s], True)[0] for s in seeds])
+        return refs, out
+
+    t0 = time.perf_counter()
+    rb, pb = batched()
+    t1 = time.perf_counter()
+    rs, ps = one_at_a_time()
+    t2 = time.perf_counter()
+    np.testing.assert_allclose(rb.to_numpy(float), rs.to_numpy(float), rtol=1e-6)
+    for a, b in zip(pb, ps):
+        np.testing.assert_allclose([r["return"] for r in a], [r["return"] for r in b], rtol=1e-6)
+    return {"method": method, "profile": profile, "policies": policies, "episodes_per_policy": n,
+            "batched_s": t1 - t0, "one_at_a_time_s": t2 - t1, "speedup": (t2 - t1) / (t1 - t0)}
 
 
 _PROBE = """
@@ -431,6 +485,7 @@ def run(quick: bool = False, baseline: str | None = None) -> dict:
         x_dim = core1.local_obs_dim + (core1.obs_dim - core1.local_obs_dim)
         sp = _speedup(core1.num_agents, int(x_dim), int(core1.act_dim), 0.05 if quick else 0.3)
         paper = paper_run(1 if quick else 2)
+        held_out = held_out_evaluation("ours-mb", "quick", episodes=4 if quick else None)
         res = {
             "env": env_name, "num_agents": int(core1.num_agents), "horizon": int(core1.horizon or 100),
             "obs_dim": int(core1.obs_dim), "act_dim": int(core1.act_dim), "threads": 1, "quick": bool(quick),
@@ -442,6 +497,7 @@ def run(quick: bool = False, baseline: str | None = None) -> dict:
             "projected_2000_episodes_s": {k: v["projected_s"] for k, v in proj.items()},
             "paper_run_ours_mb": paper,
             "flop_floor_ratio": paper["flop_floor_ratio"],
+            "held_out_evaluation_quick_ours_mb": held_out,
             "targets": {"speedup_at_batch16_and_update": 5.0, "ours_mb_2000_episodes_s": 300.0,
                         "flop_floor_ratio": 2.0},
             "meets_targets": {
@@ -491,6 +547,11 @@ def format(result: dict) -> str:  # noqa: A001 - name fixed by the CLI interface
                      f"FLOP floor {pr['flop_floor_s']:.0f} s ({pr['flops']['run'] / 1e12:.2f} TFLOP at "
                      f"{pr['gemm_peak_gflops']:.1f} GFLOP/s); flop_floor_ratio {pr['flop_floor_ratio']:.2f} "
                      f"(training only {pr['flop_floor_ratio_training_only']:.2f}; target <= 2)")
+    ho = result.get("held_out_evaluation_quick_ours_mb")
+    if ho:
+        lines.append(f"held-out evaluation of a {ho['profile']} {ho['method']} run ({ho['policies']} policies x "
+                     f"{ho['episodes_per_policy']} episodes, references included): batched {ho['batched_s']:.1f} s, "
+                     f"one episode at a time {ho['one_at_a_time_s']:.1f} s  x{ho['speedup']:.1f}")
     ba = result.get("before_after")
     if ba:
         lines.append(f"before ({ba['baseline_root']}) / after ({ba['current_root']}), medians of {ba['rounds']} "
