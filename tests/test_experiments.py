@@ -230,3 +230,21 @@ def test_cli_status_json_and_plan(tmp_path, capsys):
                  "--store", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "distinct runs to compute" in out and done.name() not in out.split("\n", 1)[1]
+
+
+def test_measured_rates_count_the_held_out_evaluation_and_give_stale_runs_the_current_one(tmp_path, monkeypatch):
+    from reprolib.experiments.command import measured_rates
+
+    store = RunStore(tmp_path)
+    runs = [s for s in specs("fig:traj", "smoke", "paper") if s.method == "ours-mb"]
+    old, new = runs[:2]
+    eps = get_profile("smoke").episodes
+    frames = {t: pd.DataFrame({"episode": [0], "return": [1.0]}) for t in store_mod.TABLES}
+    monkeypatch.setattr(store_mod, "code_version", lambda *a, **k: "a" * 16)
+    store.publish(old, frames, {"timing": {"seconds": 6.0, "evaluation_seconds": 30.0}})  # old code's evaluation
+    monkeypatch.setattr(store_mod, "code_version", lambda *a, **k: "b" * 16)
+    store.publish(new, frames, {"timing": {"seconds": 3.0, "evaluation_seconds": 3.0}})
+    assert (store.state(old), store.state(new)) == ("stale", "done")
+    rates = measured_rates({"fig:traj": [old, new]}, store)
+    # the done run: training + evaluation; the stale one: its training + the current code's evaluation
+    assert rates[("ours-mb", "smoke")] == pytest.approx(((3.0 + 3.0) / eps + (6.0 + 3.0) / eps) / 2)

@@ -50,15 +50,29 @@ def status(labels: dict, store: RunStore) -> dict:
 
 def measured_rates(labels: dict, store: RunStore) -> dict:
     """Seconds per training episode, the median over the store's finished runs, keyed by ``(method, profile)``
-    and by ``(setting, profile)`` (``model-free``/``model-based``: the fallback for an unmeasured method)."""
+    and by ``(setting, profile)`` (``model-free``/``model-based``: the fallback for an unmeasured method).
+
+    A run's seconds are its training plus its held-out evaluation phase (``timing.evaluation_seconds``); for
+    a stale run (older code) only its training counts, plus the median evaluation phase of the current
+    code's finished runs of the same profile (none known: training only).
+    """
     from .. import methods
 
     seen: dict = {}
-    for s in _distinct(labels):
-        if store.state(s) in ("done", "stale"):
+    states = {s: store.state(s) for s in _distinct(labels)}
+    evals: dict = {}
+    for s, state in states.items():
+        ev = (store.meta(s) or {}).get("timing", {}).get("evaluation_seconds") if state == "done" else None
+        if ev is not None:
+            evals.setdefault(s.profile, []).append(ev)
+    evals = {p: statistics.median(v) for p, v in evals.items()}
+    for s, state in states.items():
+        if state in ("done", "stale"):
             meta = store.meta(s)
-            secs = meta.get("timing", {}).get("seconds")
+            timing = meta.get("timing", {})
+            secs = timing.get("seconds")
             if secs:
+                secs += timing.get("evaluation_seconds", 0.0) if state == "done" else evals.get(s.profile, 0.0)
                 rate = secs / meta["key"]["profile"]["episodes"]
                 seen.setdefault((s.method, s.profile), {})[s] = rate
                 seen.setdefault((methods.get(s.method).setting, s.profile), {})[s] = rate
@@ -158,10 +172,11 @@ def main(args) -> int:
               f"{_fmt_h(sum(known) / args.jobs)} with --jobs {args.jobs} (ideal scaling)"
               + (f" (+{unknown} runs without a rate: no finished run of the same setting and profile"
                  + ("" if args.bench else "; --bench measures one for learned methods") + ")" if unknown else "")
-              + f"; rates of {n_src.get('store', 0)} runs: median s/episode of the store's finished runs of the same "
-              "method, else of the same setting (model-free / model-based), measured under whatever load the machine "
-              f"had; of {n_src.get('bench', 0)} runs: `reprolib bench train`'s projection of a short run of the method "
-              f"(records and checkpoints included; cached in {_bench_cache(store)})")
+              + f"; rates of {n_src.get('store', 0)} runs: median s/episode (training + held-out evaluation) of the "
+              "store's finished runs of the same method, else of the same setting (model-free / model-based), measured "
+              f"under whatever load the machine had; of {n_src.get('bench', 0)} runs: `reprolib bench train`'s "
+              "projection of a short run of the method (records, checkpoints and the held-out evaluation included; "
+              f"cached in {_bench_cache(store)})")
         return 0
     skipped = [s for specs in labels.values() for s in specs if store.state(s) == "unavailable"]
     if skipped:

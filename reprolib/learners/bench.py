@@ -301,18 +301,22 @@ def paper_run(steady: int = 2, method: str = "ours-mb", profile: str = "paper", 
 
 def rate(method: str, profile: str = "paper") -> dict:
     """Projected seconds per training episode of a ``method`` run of ``profile`` on this machine, now (one
-    steady iteration of :func:`paper_run`, record writing included): the plan's rate where the store has none."""
+    steady iteration of :func:`paper_run`, record writing included, plus the store's held-out evaluation
+    phase, :func:`held_out_evaluation`, spread over the episodes): the plan's rate where the store has none."""
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
         r = paper_run(1, method=method, profile=profile, count_flops=False)
+        ev = held_out_evaluation(method, profile, one_at_a_time=False)["batched_s"]
     finally:
         torch.set_num_threads(threads)
-    return {"s_per_episode": r["projected_s"] / r["episodes"], "projected_s": r["projected_s"],
-            "s_per_iteration": r["s_per_iteration"], "measured_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    return {"s_per_episode": (r["projected_s"] + ev) / r["episodes"], "projected_s": r["projected_s"],
+            "evaluation_s": ev, "s_per_iteration": r["s_per_iteration"],
+            "measured_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
 
-def held_out_evaluation(method: str = "ours-mb", profile: str = "quick", episodes: int | None = None) -> dict:
+def held_out_evaluation(method: str = "ours-mb", profile: str = "quick", episodes: int | None = None,
+                        one_at_a_time: bool = True) -> dict:
     """Seconds of a run's held-out evaluation phase (``experiments.execute.evaluations``): every saved policy
     (one per in-training evaluation point of ``profile``) on ``eval_episodes(profile)`` episodes.
 
@@ -345,7 +349,7 @@ def held_out_evaluation(method: str = "ours-mb", profile: str = "quick", episode
         refs = pm.reference_table(scn, seeds)
         return refs, [pm._policy_rows(pol, seeds, True) for _ in range(policies)]
 
-    def one_at_a_time():
+    def sequential():
         out = []
         for _ in range(policies):
             refs = pd.concat([pm.reference_table(scn, [s]) for s in seeds], ignore_index=True)
@@ -355,13 +359,15 @@ def held_out_evaluation(method: str = "ours-mb", profile: str = "quick", episode
     t0 = time.perf_counter()
     rb, pb = batched()
     t1 = time.perf_counter()
-    rs, ps = one_at_a_time()
+    res = {"method": method, "profile": profile, "policies": policies, "episodes_per_policy": n, "batched_s": t1 - t0}
+    if not one_at_a_time:
+        return res
+    rs, ps = sequential()
     t2 = time.perf_counter()
     np.testing.assert_allclose(rb.to_numpy(float), rs.to_numpy(float), rtol=1e-6)
     for a, b in zip(pb, ps):
         np.testing.assert_allclose([r["return"] for r in a], [r["return"] for r in b], rtol=1e-6)
-    return {"method": method, "profile": profile, "policies": policies, "episodes_per_policy": n,
-            "batched_s": t1 - t0, "one_at_a_time_s": t2 - t1, "speedup": (t2 - t1) / (t1 - t0)}
+    return {**res, "one_at_a_time_s": t2 - t1, "speedup": (t2 - t1) / (t1 - t0)}
 
 
 _PROBE = """
