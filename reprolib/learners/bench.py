@@ -91,8 +91,7 @@ def _measure(method: str, num_envs: int, steady: int) -> dict:
     t0 = time.perf_counter()
     lr.evaluate(eval_core, seed=seed_int(0, 2000))
     t_eval = time.perf_counter() - t0
-    n_eval = sum(1 for it in range(1, iterations + 1)  # as in train._run
-                 if it == iterations or crossed(prof.eval_every, (it - 1) * epi, it * epi))
+    n_eval = len(_checkpoint_points(prof, iterations, epi, prof.eval_every))
     tw = float(np.median(t_warm)) if t_warm else 0.0
     ts = float(np.median(t_steady))
     total = n_warm * tw + (iterations - n_warm) * ts + n_eval * t_eval
@@ -175,8 +174,7 @@ def _checkpoint_points(prof, iterations: int, epi: int, every: int | None = None
     """Iterations (1-based, completed) after which ``train`` writes records and a checkpoint (or, with
     ``every = prof.eval_every``, evaluates and saves a policy)."""
     every = prof.checkpoint_every if every is None else every
-    return [it for it in range(1, iterations + 1)
-            if it == iterations or (every and (it * epi) // every > ((it - 1) * epi) // every)]
+    return [it for it in range(1, iterations + 1) if it == iterations or crossed(every, (it - 1) * epi, it * epi)]
 
 
 def _record_writing(lr, prof, iterations: int, epi: int) -> dict:
