@@ -189,12 +189,17 @@ def test_records_deterministic_and_resumed(tmp_path, monkeypatch):
     pd.testing.assert_frame_equal(r1.episodes.drop(columns="seconds"), r2.episodes.drop(columns="seconds"))
     for f in ("episodes.csv", "agents.csv", "slots.csv", "evaluations.csv"):
         assert (tmp_path / "a" / f).read_text().count("\n") == (tmp_path / "b" / f).read_text().count("\n")
-    monkeypatch.setattr(sca, "solve", lambda *a, **k: pytest.fail("a finished run must be read back"))
+    monkeypatch.setattr(sca, "solve", lambda *a, **k: pytest.fail("a finished plan must be read back"))
     r3 = runner.solve("sca", out=tmp_path / "a", **kw)
-    assert np.allclose(r3.plan.q, r1.plan.q)
+    assert np.array_equal(r3.plan.q, r1.plan.q)
+    for f in ("episodes", "agents", "slots", "evaluations"):  # floats read back exactly
+        pd.testing.assert_frame_equal(getattr(r3, f), getattr(r1, f), check_exact=True)
     assert r1.agents["policy_loss"].isna().all() and r1.episodes["return"].isna().all()  # n/a, not invented
+    r4 = runner.solve("sca", out=tmp_path / "a", **{**kw, "seed": 4})  # the plan has no seed: reused
+    assert r4.config["seed"] == 4 and r4.evaluations["seed"].eq(4).all()
+    assert not r4.evaluations["ee_bits_per_j"].equals(r1.evaluations["ee_bits_per_j"])  # its own episode
     with pytest.raises(ConfigError, match="different configuration"):
-        runner.solve("sca", out=tmp_path / "a", profile="smoke", seed=4, scenario=scn)
+        runner.solve("sca", out=tmp_path / "a", method_overrides={"max_outer": 2}, **kw)
 
 
 def test_evaluations_on_model_and_env_channels():

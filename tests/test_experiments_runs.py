@@ -15,6 +15,7 @@ from reprolib.experiments.execute import execute, run_specs
 from reprolib.experiments.store import TABLES, eval_episodes
 from reprolib.learners.learner import seed_int
 from reprolib.learners.policy import EVAL_STREAM
+from reprolib.validation import ConfigError
 
 # smoke profile (a checkpoint after every iteration), iterations of 10 slots to keep the suite fast
 LONG = RunSpec.make("ours-mb", 0, profile="smoke", profile_overrides={"episodes": 4, "steps": 10})
@@ -92,6 +93,96 @@ def test_solver_runs_score_their_plan_on_the_learners_evaluation_episodes(tmp_pa
     assert list(ev.episode) == list(range(len(ev))) and ev.ee_bits_per_j.nunique() == len(ev)
     with pytest.raises(RuntimeError, match="neither"):
         execute_mod.evaluations(spec, tmp_path, SimpleNamespace())
+
+
+@pytest.fixture
+def fake_sca(monkeypatch):
+    """Stand-in for Song's SCA (the real one takes ~15 s on the paper preset): the reference plan, scored on the
+    model, and a trace whose wall-clock ``seconds`` differ on every call. Returns the list of its calls."""
+    from types import SimpleNamespace
+
+    from reprolib.competitors import model, runner
+    from reprolib.system.objective import reference_plan
+
+    calls = []
+
+    def solve(scn, cfg, progress=None):
+        plan = reference_plan(scn)
+        res = model.score_model(scn, plan)
+        calls.append(time.perf_counter())
+        return SimpleNamespace(plan=plan, result=res), [{"phase": "start", "iteration": 0, "lambda": 0.0, "F": 0.0,
+                                                          "ee": res.summary()["ee_bits_per_joule"],
+                                                          "seconds": calls[-1]}]
+
+    monkeypatch.setitem(runner.SOLVER_METHODS, "sca", SimpleNamespace(solve=solve))
+    return calls
+
+
+def test_a_solver_plan_is_computed_once_and_a_reused_plan_gives_the_same_records(tmp_path, monkeypatch, fake_sca):
+    a, b = RunStore(tmp_path / "a"), RunStore(tmp_path / "b")
+    s0, s1 = (RunSpec.make("sca", s, profile="smoke") for s in (0, 1))
+    assert store_mod.plan_hash(s0) == store_mod.plan_hash(s1) and store_mod.run_hash(s0) != store_mod.run_hash(s1)
+    assert execute(s0.to_dict(), str(a.root))["status"] == "computed"
+    assert execute(s1.to_dict(), str(a.root))["status"] == "computed"
+    assert len(fake_sca) == 1  # seed 1 reused seed 0's plan
+    assert a.meta(s0)["plan"]["computed"] and not a.meta(s1)["plan"]["computed"]
+    assert execute(s1.to_dict(), str(b.root))["status"] == "computed" and len(fake_sca) == 2  # computed itself
+    assert _records(a, s1) == _records(b, s1)  # reused plan == computed plan, byte for byte
+    r0, r1 = _records(a, s0), _records(a, s1)
+    assert all(r0[t] == r1[t] for t in ("episodes", "agents", "slots")) and r0["evaluations"] != r1["evaluations"]
+    assert list(a.read(s1, "evaluations").env_seed) == [seed_int(1, EVAL_STREAM, k) for k in range(eval_episodes("smoke"))]
+    assert "seconds" not in a.read(s0, "episodes") and a.meta(s1)["timing"]["solver_seconds"] == fake_sca[0]
+    # other code: another plan hash, so no stale plan is reused
+    old = store_mod.plan_hash(s0)
+    monkeypatch.setattr(store_mod, "code_version", lambda *a, **k: "e" * 16)
+    assert store_mod.plan_hash(s0) != old and a.state(s0) == "stale"
+    assert execute(s0.to_dict(), str(a.root))["status"] == "computed" and len(fake_sca) == 3
+    with pytest.raises(ConfigError, match="only solvers"):
+        store_mod.plan_key(LONG)
+
+
+def test_a_run_whose_plan_another_worker_computes_is_deferred_then_waits(tmp_path, monkeypatch, fake_sca):
+    distributed = pytest.importorskip("distributed")
+    import contextlib
+    import threading
+
+    st = RunStore(tmp_path)
+    s = RunSpec.make("sca", 2, profile="smoke")
+    waits, first = [], threading.Event()
+    claim = RunStore.claim_plan
+
+    @contextlib.contextmanager
+    def spy(self, spec, wait=True):
+        waits.append(wait)
+        try:
+            with claim(self, spec, wait) as work:
+                yield work
+        finally:
+            if not wait:  # the first try has met the held lock
+                first.set()
+
+    held = st.claim_plan(s)
+    held.__enter__()  # "another worker" computes the plan
+    assert execute(s.to_dict(), str(st.root), wait_plan=False)["status"] == "deferred"
+    assert st.state(s) == "missing" and not fake_sca
+    monkeypatch.setattr(RunStore, "claim_plan", spy)
+
+    def release():  # once the run was tried and deferred, publish a plan and let the run's second try read it
+        try:
+            first.wait(120)
+            execute_mod.solver_plan(RunSpec.make("sca", 0, profile="smoke"), RunStore(tmp_path / "other"))
+            os.replace(RunStore(tmp_path / "other").plan_path(s), st.plan_path(s))
+        finally:  # never leave the run waiting
+            held.__exit__(None, None, None)
+
+    t = threading.Thread(target=release)
+    t.start()
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        res = run_specs([s], st, scheduler=client, progress=False, poll=0.2)
+    t.join()
+    assert [r["status"] for r in res] == ["computed"] and waits[:2] == [False, True]
+    assert len(fake_sca) == 1 and not st.meta(s)["plan"]["computed"]
 
 
 def test_episode_sums_of_the_core_evaluation_match_the_pettingzoo_evaluation(tmp_path):

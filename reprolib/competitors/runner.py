@@ -3,8 +3,9 @@
 ``reprolib.methods.run("sca", ...)`` and ``run("dinkelbach-bcd", ...)`` land in :func:`solve`, with the
 keyword arguments of the learners' ``train`` (``profile, seed, out, scenario, method_overrides,
 profile_overrides, progress``). A solver is not trained: it runs its iterations once (deterministic, the
-seed only picks the evaluation episode) and returns a :class:`SolverRecord`, a
-:class:`reprolib.learners.train.RunRecord` with
+seed only picks the evaluation episode): :func:`solve_plan` computes the plan and its records, which depend
+on no seed (the run store computes them once for all seeds of a grid), and :func:`solve` adds the seed's
+evaluation. Both return a :class:`SolverRecord`, a :class:`reprolib.learners.train.RunRecord` with
 
 * ``episodes`` - the iteration trace, one row per iteration (``episode`` = row number, ``phase``,
   ``lambda``, ``F = R - lambda E``, EE, throughput, data rate, energy, seconds); ``return`` is NaN: the
@@ -16,11 +17,14 @@ seed only picks the evaluation episode) and returns a :class:`SolverRecord`, a
   channels of the evaluation episode the learners use for the same seed (EE, throughput, data rate,
   energy, dropped bits, largest violation of each of C1-C16).
 
-With ``out`` the records go to CSV files (atomic writes) plus ``plan.npz``; a finished folder with the
-same configuration is read back instead of solved again, so a killed run resumes by re-running.
+With ``out`` the records go to CSV files (atomic writes) plus ``plan.npz``; a folder with a finished plan of
+the same configuration (``config.json``: method, profile, scenario, solver settings; no seed) is read back
+instead of solved again (floats read back exactly), so a killed run resumes by re-running and the
+runs of other seeds reuse the plan. ``evaluations.csv`` holds the evaluation of the last :func:`solve` call.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import pathlib
 from dataclasses import dataclass
@@ -29,7 +33,7 @@ import numpy as np
 import pandas as pd
 
 from ..learners.learner import seed_int
-from ..learners.train import RunRecord, resolve_scenario
+from ..learners.train import RunRecord, _write_csv, resolve_scenario
 from ..profiles import get_profile
 from ..provenance import atomic_open, atomic_write_bytes
 from ..scenario import Scenario
@@ -38,11 +42,11 @@ from ..validation import ConfigError
 from . import bcd, model, sca
 from .config import SolverConfig
 
-__all__ = ["SOLVER_METHODS", "SolverRecord", "solve", "evaluation_rows", "held_out_rows"]
+__all__ = ["SOLVER_METHODS", "SolverRecord", "solve", "solve_plan", "evaluation_rows", "held_out_rows"]
 
 #: method id -> solver module.
 SOLVER_METHODS = {"dinkelbach-bcd": bcd, "sca": sca}
-_FRAMES = ("episodes", "agents", "slots", "evaluations")
+_PLAN_FRAMES = ("episodes", "agents", "slots")  # the plan's records (no seed)
 
 
 @dataclass
@@ -101,11 +105,12 @@ def _slot_rows(scn: Scenario, plan: objective.Plan, res: objective.PlanResult, e
     return rows
 
 
-def _config(method_id: str, profile: str, seed: int, scn: Scenario, preset, cfg: SolverConfig) -> dict:
+def _config(method_id: str, profile: str, scn: Scenario, preset, cfg: SolverConfig) -> dict:
+    """What a plan depends on (no seed)."""
     from dataclasses import asdict
 
-    return {"method": method_id, "profile": profile, "seed": int(seed), "scenario": preset,
-            "scenario_hash": scn.content_hash(), "solver_config": asdict(cfg)}
+    return {"method": method_id, "profile": profile, "scenario": preset, "scenario_hash": scn.content_hash(),
+            "solver_config": asdict(cfg)}
 
 
 def _load(out: pathlib.Path, config: dict) -> SolverRecord | None:
@@ -115,20 +120,20 @@ def _load(out: pathlib.Path, config: dict) -> SolverRecord | None:
     if json.loads(cfile.read_text()) != config:
         raise ConfigError(f"out = {str(out)!r} is invalid: it holds a run with a different configuration; "
                           "use another folder or delete it")
-    if not all((out / f"{f}.csv").exists() for f in _FRAMES) or not (out / "plan.npz").exists():
+    if not all((out / f"{f}.csv").exists() for f in _PLAN_FRAMES) or not (out / "plan.npz").exists():
         return None
-    frames = {f: pd.read_csv(out / f"{f}.csv") for f in _FRAMES}
+    frames = {f: pd.read_csv(out / f"{f}.csv", engine="python") for f in _PLAN_FRAMES}  # python: exact floats
     with np.load(out / "plan.npz") as z:
         plan = objective.Plan(**{k: z[k] for k in z.files})
     return SolverRecord(config=config, out=out, plan=plan, **frames)
 
 
 def _save(out: pathlib.Path, rec: SolverRecord) -> None:
-    for f in _FRAMES:
-        with atomic_open(out / f"{f}.csv", "w") as fh:
-            getattr(rec, f).to_csv(fh, index=False)
-    fields = {k: getattr(rec.plan, k) for k in ("q", "v", "a", "tau_o", "tau_r", "power", "refl")}
-    with atomic_open(out / "plan.npz", "wb") as fh:
+    for f in _PLAN_FRAMES:
+        _write_csv(getattr(rec, f), out / f"{f}.csv")
+    fields = {f.name: getattr(rec.plan, f.name) for f in dataclasses.fields(rec.plan)
+              if getattr(rec.plan, f.name) is not None}  # None: the field's default
+    with atomic_open(out / "plan.npz", "wb") as fh:  # written last: its presence marks a finished plan
         np.savez(fh, **fields)
 
 
@@ -145,7 +150,7 @@ def solve(method_id: str, *, profile: str = "smoke", seed: int = 0, out=None, sc
     seed : int
         Picks the evaluation episode on the environment's channels (the solver itself is deterministic).
     out : path, optional
-        Run folder (records, ``plan.npz``); a finished folder with the same configuration is read back.
+        Run folder (records, ``plan.npz``); a finished plan with the same configuration is read back.
     scenario : Scenario, preset name or None (the paper's)
     method_overrides : dict, optional
         :class:`SolverConfig` fields (``max_outer=5``, ``trust_radius=50.0``, ...).
@@ -156,17 +161,32 @@ def solve(method_id: str, *, profile: str = "smoke", seed: int = 0, out=None, sc
     episodes : None
         Accepted for the CLI's signature; solvers are not trained (must be None).
     """
-    if method_id not in SOLVER_METHODS:
-        raise ConfigError(f"method = {method_id!r} is invalid: solver competitors are {', '.join(SOLVER_METHODS)}")
     if profile_overrides:
         raise ConfigError(f"profile_overrides = {profile_overrides!r} is invalid: solver competitors take none")
     if episodes is not None:
         raise ConfigError(f"episodes = {episodes!r} is invalid for {method_id}: a solver is not trained "
                           "(use method_overrides={'max_outer': ...})")
+    rec = solve_plan(method_id, profile=profile, scenario=scenario, method_overrides=method_overrides, out=out,
+                     progress=progress)
+    scn, _ = resolve_scenario(scenario)
+    rec.config = {**rec.config, "seed": int(seed)}
+    rec.evaluations = pd.DataFrame(evaluation_rows(scn, rec.plan, seed))
+    if rec.out is not None:
+        _write_csv(rec.evaluations, rec.out / "evaluations.csv")
+    return rec
+
+
+def solve_plan(method_id: str, *, profile: str = "smoke", scenario=None, method_overrides: dict | None = None,
+               out=None, progress: bool = False) -> SolverRecord:
+    """The final plan of ``method_id`` and its seed-free records (``episodes``, ``agents``, ``slots``; no
+    ``evaluations``): the part of :func:`solve` that no seed changes. Parameters as in :func:`solve`; a
+    finished ``out`` with the same configuration is read back instead of solved again."""
+    if method_id not in SOLVER_METHODS:
+        raise ConfigError(f"method = {method_id!r} is invalid: solver competitors are {', '.join(SOLVER_METHODS)}")
     get_profile(profile)
     scn, preset = resolve_scenario(scenario)
     cfg = SolverConfig.for_profile(profile, **(method_overrides or {}))
-    config = _config(method_id, profile, seed, scn, preset, cfg)
+    config = _config(method_id, profile, scn, preset, cfg)
     out_path = pathlib.Path(out) if out is not None else None
     if out_path is not None:
         done = _load(out_path, config)
@@ -183,8 +203,7 @@ def solve(method_id: str, *, profile: str = "smoke", seed: int = 0, out=None, sc
     last = len(episodes_df) - 1
     rec = SolverRecord(episodes=episodes_df, agents=pd.DataFrame(_agent_rows(scn, state.result, last)),
                        slots=pd.DataFrame(_slot_rows(scn, state.plan, state.result, last)), config=config,
-                       out=out_path, evaluations=pd.DataFrame(evaluation_rows(scn, state.plan, seed)),
-                       plan=state.plan)
+                       out=out_path, plan=state.plan)
     if out_path is not None:
         _save(out_path, rec)
     return rec

@@ -7,6 +7,11 @@ because the learners give byte-identical records for one seed whether or not the
 the store. :func:`run_specs` schedules it on a process pool (``jobs`` processes, one torch thread each) or,
 given a scheduler address or a ``distributed.Client``, on a Dask cluster (a laptop's ``LocalCluster``, a
 workstation, or Slurm via dask-jobqueue: the store root must then be on a file system the workers share).
+
+A solver's runs of all seeds share one plan (:func:`solver_plan`): the first run computes it under the plan's
+lock, the others read it back. :func:`run_specs` first tries a run without waiting for a plan another
+worker is computing and, if it is busy, queues the run again at the end (then waiting), so a worker does
+other runs meanwhile.
 """
 from __future__ import annotations
 
@@ -21,20 +26,25 @@ from typing import Iterable
 
 from .grid import RunSpec
 from ..provenance import atomic_write_text
-from .store import SLOT_COLUMNS, Busy, RunStore, code_kind, eval_episodes, resolved_profile, spec_code_version
+from .store import (SLOT_COLUMNS, Busy, PlanBusy, RunStore, code_kind, eval_episodes, plan_key, resolved_profile,
+                    shares_plan, spec_code_version)
 
-__all__ = ["execute", "run_specs", "train_records", "evaluations", "progress_episodes", "THREAD_ENV"]
+__all__ = ["execute", "run_specs", "train_records", "solver_plan", "evaluations", "progress_episodes", "THREAD_ENV"]
 
 #: Environment that keeps every native thread pool at one thread in a worker.
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 
 
-def train_records(spec: RunSpec, out: Path) -> tuple[dict, dict]:
+def train_records(spec: RunSpec, out: Path, store: RunStore, wait: bool = True) -> tuple[dict, dict]:
     """Train ``spec`` into ``out`` through :func:`reprolib.methods.run`; ``(tables, info)``.
 
     The one adapter between the store and the runners' public API (``train(method, *, profile, seed, out,
     scenario, method_overrides, profile_overrides, progress)``): it turns the returned record (``episodes``,
-    ``agents``, ``slots`` frames, ``config``) into the store's tables and adds :func:`evaluations`.
+    ``agents``, ``slots`` frames, ``config``) into the store's tables and adds :func:`evaluations`. A solver
+    (:func:`~reprolib.experiments.store.shares_plan`) takes its plan from :func:`solver_plan` in ``store``
+    instead (``wait``: for a plan another process is computing, else :class:`PlanBusy`); its trace's
+    wall-clock ``seconds`` go to ``info`` (``timing.solver_seconds``), not into the records, which are thus
+    the same bytes whichever seed's run computed the plan.
     """
     from .. import methods
 
@@ -44,7 +54,13 @@ def train_records(spec: RunSpec, out: Path) -> tuple[dict, dict]:
     kwargs = dict(profile=spec.profile, seed=spec.seed, out=out, progress=False, scenario=spec.scenario,
                   method_overrides=mo, profile_overrides=po)
     t0 = time.perf_counter()
-    rec = methods.run(spec.method, **kwargs)
+    extra = {}
+    if shares_plan(spec):
+        rec, extra["plan"] = solver_plan(spec, store, wait=wait)
+        extra["timing"] = {"solver_seconds": float(rec.episodes["seconds"].sum())}
+        rec.episodes = rec.episodes.drop(columns="seconds")
+    else:
+        rec = methods.run(spec.method, **kwargs)
     slots = rec.slots
     if len(slots):
         slots = slots[slots["episode"] == slots["episode"].max()]
@@ -52,9 +68,41 @@ def train_records(spec: RunSpec, out: Path) -> tuple[dict, dict]:
     t1 = time.perf_counter()
     evals = evaluations(spec, out, rec)
     timing = json.loads((out / "timing.json").read_text()) if (out / "timing.json").is_file() else {}
-    info = {"timing": {**timing, "call_seconds": t1 - t0, "evaluation_seconds": time.perf_counter() - t1},
-            "checkpoint_bytes": _size(out / "checkpoint.pt"), "train_config": rec.config}
+    info = {"timing": {**timing, **extra.pop("timing", {}), "call_seconds": t1 - t0,
+                       "evaluation_seconds": time.perf_counter() - t1},
+            "checkpoint_bytes": _size(out / "checkpoint.pt"), "train_config": rec.config, **extra}
     return {"episodes": rec.episodes, "agents": rec.agents, "slots": slots, "evaluations": evals}, info
+
+
+def solver_plan(spec: RunSpec, store: RunStore, wait: bool = True) -> tuple:
+    """The plan of the solver run ``spec`` and its seed-free records
+    (:func:`reprolib.competitors.runner.solve_plan`), computed once per
+    :func:`~reprolib.experiments.store.plan_key` and shared by the runs of every seed; ``(record, info)``.
+
+    The first run computes the plan in ``<root>/.plans/.work/<plan hash>`` under the plan's lock (a killed
+    attempt is redone) and renames the finished folder to :meth:`RunStore.plan_path`; every run then reads
+    the plan back from there, so a run that computed it and one that reused it see the same numbers.
+    ``wait``: wait for a plan another process is computing (else :class:`PlanBusy`). ``info``: the plan's
+    hash, whether this call ``computed`` it, and the seconds it took (``solver_seconds``).
+    """
+    from ..competitors.runner import solve_plan
+
+    mo, _ = spec.overrides()
+    kwargs = dict(profile=spec.profile, scenario=spec.scenario, method_overrides=mo)
+    final = store.plan_path(spec)
+    computed = False
+    if not final.is_dir():
+        with store.claim_plan(spec, wait=wait) as work:
+            if not final.is_dir():  # not published by another process while this one waited
+                rec = solve_plan(spec.method, out=work, **kwargs)
+                atomic_write_text(work / "plan.json", json.dumps(
+                    {"key": plan_key(spec), "computed_by": spec.name(),
+                     "solver_seconds": float(rec.episodes["seconds"].sum())}, indent=2, sort_keys=True))
+                os.replace(work, final)
+                computed = True
+    rec = solve_plan(spec.method, out=final, **kwargs)
+    return rec, {"hash": final.name, "computed": computed, "computed_by":
+                 json.loads((final / "plan.json").read_text())["computed_by"]}
 
 
 def evaluations(spec: RunSpec, out: Path, rec) -> "pd.DataFrame":
@@ -122,11 +170,12 @@ def _size(p: Path) -> int | None:
     return p.stat().st_size if p.is_file() else None
 
 
-def execute(spec: dict, root: str | None = None) -> dict:
+def execute(spec: dict, root: str | None = None, wait_plan: bool = True) -> dict:
     """Compute one run (a :meth:`RunSpec.to_dict`) into the store at ``root``; a summary dict.
 
     Safe to call for a run that is done (returns at once), busy elsewhere (``status: busy``) or was
-    interrupted (resumes).
+    interrupted (resumes). ``wait_plan``: a solver run whose plan another process is computing waits for it;
+    with False it returns at once with ``status: deferred``.
     """
     import torch
 
@@ -141,7 +190,11 @@ def execute(spec: dict, root: str | None = None) -> dict:
                 status = "done"
             else:
                 _fresh_work(work, spec_code_version(s))
-                tables, info = train_records(s, work)
+                try:
+                    tables, info = train_records(s, work, store, wait=wait_plan)
+                except PlanBusy:  # nothing computed: leave the run "missing", not "partial"
+                    shutil.rmtree(work)
+                    return {"spec": spec, "status": "deferred"}
                 store.publish(s, tables, info)
                 status = "computed"
         store.clean(s)
@@ -216,14 +269,16 @@ def run_specs(specs: Iterable[RunSpec], store: RunStore, *, jobs: int = 1, sched
         from distributed import Client
 
         client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
-        submit, owned = (lambda s: client.submit(execute, s.to_dict(), root, pure=False)), client is not scheduler
+        submit, owned = (lambda s, w: client.submit(execute, s.to_dict(), root, w, pure=False)), \
+            client is not scheduler
     else:
         import multiprocessing
 
         pool = ProcessPoolExecutor(max(1, jobs), mp_context=multiprocessing.get_context("spawn"),
                                    initializer=_init_worker)
-        submit = lambda s: pool.submit(execute, s.to_dict(), root)  # noqa: E731
-    futures = {submit(s): s for s in specs}
+        submit = lambda s, w: pool.submit(execute, s.to_dict(), root, w)  # noqa: E731
+    # first without waiting for a plan another worker computes; a deferred run is queued again, then waits
+    futures = {submit(s, False): s for s in specs}
     try:
         pending = set(futures)
         while pending:
@@ -231,9 +286,15 @@ def run_specs(specs: Iterable[RunSpec], store: RunStore, *, jobs: int = 1, sched
             for f in done:
                 s = futures[f]
                 try:
-                    results.append(f.result())
+                    r = f.result()
                 except Exception as e:  # a failed run is reported, the others go on
-                    results.append({"spec": s.to_dict(), "status": "failed", "error": f"{type(e).__name__}: {e}"})
+                    r = {"spec": s.to_dict(), "status": "failed", "error": f"{type(e).__name__}: {e}"}
+                if r["status"] == "deferred":
+                    g = submit(s, True)
+                    futures[g] = s
+                    pending.add(g)
+                    continue
+                results.append(r)
                 finished += resolved_profile(s).episodes
             if bar is not None:
                 live = {futures[f]: progress_episodes(store, futures[f]) for f in pending}

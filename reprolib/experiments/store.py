@@ -26,6 +26,12 @@ numbers (:data:`CODE_EXCLUDE` lists the ones that determine none), so documentat
 The set depends on the kind of run (:func:`code_kind`): a learner run does not hash the solver competitors
 (:data:`KIND_EXCLUDE`), so a change to ``reprolib/competitors/`` leaves the learner runs current; any other
 run hashes everything not in :data:`CODE_EXCLUDE`. Tests check that no hashed module imports an excluded one.
+
+A solver (registry setting ``solver``: deterministic, the seed only picks its evaluation episodes) computes
+one plan for all seeds: :func:`plan_key` is the run key without seed and evaluation episodes, plus the code
+version, and ``<root>/.plans/<plan hash>/`` (:meth:`RunStore.plan_path`) holds the plan and its seed-free
+records, published by atomic rename under the plan's lock (:meth:`RunStore.claim_plan`). A plan of other
+code has another hash, so it is never reused; each seed's run still scores the plan on its own episodes.
 """
 from __future__ import annotations
 
@@ -50,7 +56,7 @@ from ..validation import ConfigError
 from .grid import RunSpec
 
 __all__ = ["SCHEMA", "TABLES", "EVAL_EPISODES", "eval_episodes", "SLOT_COLUMNS", "CODE_EXCLUDE", "KIND_EXCLUDE",
-           "RunStore", "run_key", "run_hash",
+           "RunStore", "run_key", "run_hash", "plan_key", "plan_hash", "shares_plan", "Busy", "PlanBusy",
            "code_version", "code_kind", "spec_code_version", "hashed_modules", "default_root", "records_bytes",
            "COMMITTED_PROFILES", "FLOAT_FORMAT"]
 
@@ -183,6 +189,30 @@ def run_hash(spec: RunSpec) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
+def shares_plan(spec: RunSpec) -> bool:
+    """Whether the runs of every seed of ``spec`` share one plan (a method of registry setting ``solver``)."""
+    from .. import methods
+
+    return methods.get(spec.method).setting == "solver"
+
+
+def plan_key(spec: RunSpec) -> dict:
+    """What the plan of a :func:`shares_plan` run depends on: :func:`run_key` without ``seed`` and
+    ``evaluation_episodes``, with the profile's name and :func:`spec_code_version` (a plan of other code is
+    another plan)."""
+    if not shares_plan(spec):
+        raise ConfigError(f"method = {spec.method!r} is invalid here: only solvers share a plan across seeds")
+    key = run_key(spec)
+    del key["seed"], key["evaluation_episodes"]
+    return {**key, "profile_name": spec.profile, "code_version": spec_code_version(spec)}
+
+
+def plan_hash(spec: RunSpec) -> str:
+    """20-hex SHA-256 of :func:`plan_key` (the plan's directory name)."""
+    blob = json.dumps(plan_key(spec), sort_keys=True, separators=(",", ":"), default=repr)
+    return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
 def records_bytes(df: pd.DataFrame) -> bytes:
     """``df`` as deterministic gzipped CSV (:data:`FLOAT_FORMAT`, gzip mtime 0, no file name)."""
     buf = io.BytesIO()
@@ -193,6 +223,26 @@ def records_bytes(df: pd.DataFrame) -> bytes:
 
 class Busy(RuntimeError):
     """Another process holds the run (its lock in ``<root>/.work``)."""
+
+
+class PlanBusy(Busy):
+    """Another process is computing the plan a run needs (its lock in ``<root>/.plans/.work``)."""
+
+
+@contextlib.contextmanager
+def _flock(path: Path, wait: bool, busy: type, message: str) -> Iterator[None]:
+    """Hold an exclusive ``flock`` on ``path`` (released by the kernel if the process dies); ``busy(message)``
+    if another process holds it and not ``wait``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+        except BlockingIOError:
+            raise busy(message) from None
+        yield
+    finally:
+        os.close(fd)
 
 
 class RunStore:
@@ -248,18 +298,25 @@ class RunStore:
     def claim(self, spec: RunSpec, create: bool = True) -> Iterator[Path]:
         """Hold the run's lock (released by the kernel if the process dies); yields the work directory."""
         work = self.work(spec)
-        work.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(work.with_suffix(".lock"), os.O_RDWR | os.O_CREAT, 0o666)
-        try:
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                raise Busy(f"{spec.name()} is being computed by another process") from None
+        with _flock(work.with_suffix(".lock"), False, Busy, f"{spec.name()} is being computed by another process"):
             if create:
                 work.mkdir(exist_ok=True)
             yield work
-        finally:
-            os.close(fd)
+
+    def plan_path(self, spec: RunSpec) -> Path:
+        """The published plan of a :func:`shares_plan` run (``<root>/.plans/<plan hash>``)."""
+        return self.base(spec) / ".plans" / plan_hash(spec)
+
+    @contextlib.contextmanager
+    def claim_plan(self, spec: RunSpec, wait: bool = True) -> Iterator[Path]:
+        """Hold the lock of ``spec``'s plan (waiting for it, or :class:`PlanBusy` without ``wait``); yields the
+        plan's work directory (``<root>/.plans/.work/<plan hash>``)."""
+        h = plan_hash(spec)
+        work = self.base(spec) / ".plans" / ".work" / h
+        with _flock(work.with_suffix(".lock"), wait, PlanBusy,
+                    f"the plan of {spec.name()} ({h}) is being computed by another process"):
+            work.mkdir(exist_ok=True)
+            yield work
 
     def publish(self, spec: RunSpec, frames: dict[str, pd.DataFrame], info: dict) -> Path:
         """Write the records of a finished run and rename them into place (replacing a stale run)."""
