@@ -248,3 +248,26 @@ def test_measured_rates_count_the_held_out_evaluation_and_give_stale_runs_the_cu
     rates = measured_rates({"fig:traj": [old, new]}, store)
     # the done run: training + evaluation; the stale one: its training + the current code's evaluation
     assert rates[("ours-mb", "smoke")] == pytest.approx(((3.0 + 3.0) / eps + (6.0 + 3.0) / eps) / 2)
+
+
+def test_plan_counts_a_shared_solver_plan_once(tmp_path, capsys):
+    from reprolib.experiments.command import plan_estimates
+
+    store = RunStore(tmp_path)
+    labels = {"tab:sota": specs("tab:sota", "smoke", "paper")}
+    d0, d1, s0, s1 = (RunSpec.make(m, k, profile="smoke") for m in ("dinkelbach-bcd", "sca") for k in (0, 1))
+    _publish(store, d0)
+    meta = json.loads((store.path(d0) / "run.json").read_text())  # as if d0 had computed its plan in 600 s
+    meta.update(timing={"solver_seconds": 600.0}, plan={"computed": True})
+    (store.path(d0) / "run.json").write_text(json.dumps(meta))
+    est, n = plan_estimates([d1, s0, s1], store, labels)
+    assert est == {d1: 600.0, s0: None, s1: 0.0} and n == 2  # d1 computes its plan, s1 reuses s0's
+    store.plan_path(d0).mkdir(parents=True)  # d0's plan is in the store: d1 only scores it
+    est, n = plan_estimates([d1, s0, s1], store, labels)
+    assert est == {d1: 0.0, s0: None, s1: 0.0} and n == 1
+    assert main(["runs", "plan", "--profile", "smoke", "--scenario", "paper", "--only", "tab:sota",
+                 "--store", str(tmp_path)]) == 0
+    assert "solver runs share 1 plan(s) to compute" in capsys.readouterr().out
+    assert main(["runs", "status", "--profile", "smoke", "--scenario", "paper", "--only", "tab:sota",
+                 "--store", str(tmp_path)]) == 0
+    assert "solver plans (shared by a solver's runs of all seeds): 1 of 2 in the store" in capsys.readouterr().out

@@ -9,9 +9,9 @@ from ..profiles import PROFILE_NAMES
 from .execute import estimate_seconds, run_specs
 from .grid import LABELS, SCENARIOS, make_grid
 from ..validation import ConfigError
-from .store import RunStore, run_hash
+from .store import RunStore, plan_hash, run_hash, shares_plan
 
-__all__ = ["add_parser", "main", "status", "measured_rates"]
+__all__ = ["add_parser", "main", "status", "measured_rates", "solver_seconds", "plan_estimates"]
 
 STATES = ("done", "stale", "running", "partial", "missing", "unavailable")
 
@@ -77,6 +77,36 @@ def measured_rates(labels: dict, store: RunStore) -> dict:
                 seen.setdefault((s.method, s.profile), {})[s] = rate
                 seen.setdefault((methods.get(s.method).setting, s.profile), {})[s] = rate
     return {k: statistics.median(v.values()) for k, v in seen.items()}
+
+
+def solver_seconds(labels: dict, store: RunStore) -> dict:
+    """Seconds a solver's plan took, the median over the store's finished runs that computed one, keyed by
+    ``(method, profile)`` (the runs that reused a plan took none)."""
+    seen: dict = {}
+    for s in _distinct(labels):
+        if shares_plan(s) and store.state(s) in ("done", "stale"):
+            meta = store.meta(s)
+            secs = meta.get("timing", {}).get("solver_seconds")
+            if secs is not None and meta.get("plan", {}).get("computed"):
+                seen.setdefault((s.method, s.profile), []).append(secs)
+    return {k: statistics.median(v) for k, v in seen.items()}
+
+
+def plan_estimates(todo: list, store: RunStore, labels: dict) -> tuple[dict, int]:
+    """``({spec: seconds or None}, plans)`` for the solver runs of ``todo``: the first run of each plan not in
+    the store computes it (:func:`solver_seconds`, None if no run of the method and profile computed one), the
+    others only score it (0 s); ``plans``: how many plans are to compute."""
+    rates, out, first = solver_seconds(labels, store), {}, set()
+    for s in todo:
+        if not shares_plan(s):
+            continue
+        h = plan_hash(s)
+        if h in first or store.plan_path(s).is_dir():
+            out[s] = 0.0
+        else:
+            first.add(h)
+            out[s] = rates.get((s.method, s.profile))
+    return out, len(first)
 
 
 def _bench_cache(store: RunStore):
@@ -150,16 +180,24 @@ def main(args) -> int:
             distinct = Counter(store.state(s) for s in _distinct(labels))
             print(f"{'distinct runs':<17}" + "".join(f"{distinct.get(s, 0):>12}" for s in STATES)
                   + f"{sum(distinct.values()):>12}")
+            plans = {plan_hash(s): store.plan_path(s).is_dir() for s in _distinct(labels)
+                     if shares_plan(s) and store.state(s) != "unavailable"}
+            if plans:
+                print(f"solver plans (shared by a solver's runs of all seeds): {sum(plans.values())} of {len(plans)} "
+                      "in the store")
         return 0
     want = ("missing", "partial", "stale") if args.stale else ("missing", "partial")
     todo = [s for s in _distinct(labels) if store.state(s) in want]
     if args.action == "plan":
         rates = measured_rates(labels, store)
-        benched = bench_rates([s for s in todo if estimate_seconds(s, rates) is None], store, args.bench)
-        source = {s: "store" if estimate_seconds(s, rates) is not None else
+        solver, n_plans = plan_estimates(todo, store, labels)
+        benched = bench_rates([s for s in todo if s not in solver and estimate_seconds(s, rates) is None], store,
+                              args.bench)
+        source = {s: ("plan" if solver[s] is not None else None) if s in solver else
+                  "store" if estimate_seconds(s, rates) is not None else
                   "bench" if estimate_seconds(s, benched) is not None else None for s in todo}
-        known = [estimate_seconds(s, rates) if source[s] == "store" else estimate_seconds(s, benched)
-                 for s in todo if source[s]]
+        known = [solver[s] if source[s] == "plan" else estimate_seconds(s, rates) if source[s] == "store"
+                 else estimate_seconds(s, benched) for s in todo if source[s]]
         for lab, v in st.items():
             todo_l = [n for k in want for n in v["runs"].get(k, [])]
             print(f"{lab}: {v['done']} done, {len(todo_l)} to compute, {v['stale']} stale, "
@@ -176,7 +214,10 @@ def main(args) -> int:
               "store's finished runs of the same method, else of the same setting (model-free / model-based), measured "
               f"under whatever load the machine had; of {n_src.get('bench', 0)} runs: `reprolib bench train`'s "
               "projection of a short run of the method (records, checkpoints and the held-out evaluation included; "
-              f"cached in {_bench_cache(store)})")
+              f"cached in {_bench_cache(store)})"
+              + (f"; {len(solver)} solver runs share {n_plans} plan(s) to compute (one per method, preset and profile: "
+                 "the median seconds of the store's runs that computed one; the other seeds' runs only score it)"
+                 if solver else ""))
         return 0
     skipped = [s for specs in labels.values() for s in specs if store.state(s) == "unavailable"]
     if skipped:
