@@ -140,8 +140,8 @@ def test_batched_evaluation_equals_the_pettingzoo_loop(run_dir, tmp_path, determ
     got = evaluate(out, episodes=3, seed=3, deterministic=deterministic, out=tmp_path / "e.csv")
     want = _pettingzoo_evaluation(out, 3, 3, deterministic)
     assert list(got.columns) == list(want.columns)
-    # the actor's float32 kernels differ between batch sizes 1 and 3 in the last bits (relative ~1e-8 seen)
-    pd.testing.assert_frame_equal(got, want, check_exact=False, rtol=1e-6, atol=0)
+    # bit-identical on this machine (the actor acts row by row; the core's copies equal one-copy cores)
+    pd.testing.assert_frame_equal(got, want, check_exact=False, rtol=1e-9, atol=0)
     assert got["return"].nunique() == 3
 
 
@@ -150,7 +150,7 @@ def test_batched_evaluation_of_a_global_state_actor(tmp_path):
     torch.set_num_threads(1)
     reprolib.train("cppo", profile="smoke", seed=0, out=out, profile_overrides={"episodes": 1, "steps": 10})
     got = evaluate(out, episodes=2, seed=1, out=tmp_path / "e.csv")
-    pd.testing.assert_frame_equal(got, _pettingzoo_evaluation(out, 2, 1), check_exact=False, rtol=1e-6, atol=0)
+    pd.testing.assert_frame_equal(got, _pettingzoo_evaluation(out, 2, 1), check_exact=False, rtol=1e-9, atol=0)
 
 
 def test_reference_table_is_computed_once_and_equals_the_one_copy_references(run_dir, tmp_path):
@@ -195,4 +195,4 @@ def test_store_evaluations_table_equals_per_policy_pettingzoo_evaluations(tmp_pa
                       for ep, p in policy_snapshots(out).items()], ignore_index=True)
     want = want[["policy_episode", *[c for c in want.columns if c != "policy_episode"]]]
     assert sorted(got.policy_episode.unique()) == [0, 1] and len(got) == 2 * n
-    pd.testing.assert_frame_equal(got, want, check_exact=False, rtol=1e-6, atol=0)
+    pd.testing.assert_frame_equal(got, want, check_exact=False, rtol=1e-9, atol=0)

@@ -222,8 +222,12 @@ def _policy_rows(pol: Policy, seeds: list[int], deterministic: bool) -> list[dic
     """One row per episode of ``pol`` on a batched UAV core whose copy ``b`` is the PettingZoo env after
     ``reset(seed=seeds[b])``: ``return`` and the episode sums of :func:`evaluate`.
 
-    Each sum accumulates the same float64 additions, in the same order (slot by slot, agent by agent),
-    as the PettingZoo loop (``return += sum(rewards.values())``, ``sums[key] += info[agent][key]``).
+    The environment steps all copies at once; the actor acts for each copy on its own (one row, as
+    :meth:`Policy.act`): its float32 kernels round differently at other batch sizes, and a trained
+    policy's episode amplifies those last bits (relative 1e-5 in returns, 1e-4 in energy terms, measured
+    on a quick-profile ours-mb run). Each sum accumulates the same float64 additions, in the same order
+    (slot by slot, agent by agent), as the PettingZoo loop (``return += sum(rewards.values())``,
+    ``sums[key] += info[agent][key]``).
     """
     from reprolib.env.core import COPY_INFO_KEYS
 
@@ -232,14 +236,18 @@ def _policy_rows(pol: Policy, seeds: list[int], deterministic: bool) -> list[dic
     lr, B = pol.learner, len(seeds)
     core = make_uav_core(B, 0, pol.scenario, **{**pol.env_options, "auto_reset": False})
     obs = core.reset(seed=_copy_seeds(seeds))
-    state = lr.ac.initial_state(B)
+    states = [lr.ac.initial_state(1) for _ in range(B)]
     ret, sums = np.zeros(B), {}
     with torch.no_grad():
         for _ in range(core.horizon):
-            x = lr.make_x(obs, core=core)
-            out = lr.ac(x, state, generator=pol.generator, deterministic=deterministic)
-            state = out["state"]
-            obs, rew, _, info = core.step(lr.env_action(out["action"]))
+            gs = core.global_state() if lr.cfg.actor_input == "global" else None
+            acts = []
+            for b in range(B):
+                x = lr.make_x(obs[b:b + 1]) if gs is None else lr.make_x(None, gs[b:b + 1])
+                out = lr.ac(x, states[b], generator=pol.generator, deterministic=deterministic)
+                states[b] = out["state"]
+                acts.append(lr.env_action(out["action"]))
+            obs, rew, _, info = core.step(np.concatenate(acts))
             r = np.asarray(rew, np.float64)
             slot = np.zeros(B)
             for u in range(core.num_agents):
@@ -271,8 +279,8 @@ def evaluate(run_dir, *, episodes: int = 10, seed: int = 0, deterministic: bool 
     (:func:`load_policy`; None: the latest). ``references``: a :func:`reference_table` holding these seeds
     (a run evaluating several policies computes it once); None computes it.
 
-    The episodes run as one batch of the core (copy ``k`` = episode ``k``; the same numbers as stepping the
-    PettingZoo env one episode at a time, to float tolerance). Sampled actions (``deterministic=False``) and
+    The episodes run as one batch of the core (copy ``k`` = episode ``k``; the actor acts row by row), which gives
+    the numbers of stepping the PettingZoo env one episode at a time (bit-identical where measured). Sampled actions (``deterministic=False``) and
     shared random streams run one episode at a time, so that the sampling generator's draws follow the
     episodes in order.
     """
