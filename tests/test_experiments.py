@@ -271,3 +271,25 @@ def test_plan_counts_a_shared_solver_plan_once(tmp_path, capsys):
     assert main(["runs", "status", "--profile", "smoke", "--scenario", "paper", "--only", "tab:sota",
                  "--store", str(tmp_path)]) == 0
     assert "solver plans (shared by a solver's runs of all seeds): 1 of 2 in the store" in capsys.readouterr().out
+
+
+def test_plan_uses_a_benched_evaluation_phase_for_stale_learner_runs(tmp_path, monkeypatch, capsys):
+    from reprolib.experiments import command
+    from reprolib.learners import bench
+
+    store = RunStore(tmp_path)
+    spec = [s for s in specs("fig:traj", "smoke", "paper") if s.method == "ours-mb"][0]
+    frames = {t: pd.DataFrame({"episode": [0], "return": [1.0]}) for t in store_mod.TABLES}
+    monkeypatch.setattr(store_mod, "code_version", lambda *a, **k: "a" * 16)
+    store.publish(spec, frames, {"timing": {"seconds": 6.0, "evaluation_seconds": 60.0}})
+    monkeypatch.setattr(store_mod, "code_version", lambda *a, **k: "b" * 16)
+    calls = []
+    monkeypatch.setattr(bench, "held_out_evaluation",
+                        lambda m, p, one_at_a_time=True: calls.append(p) or {"batched_s": 4.0})
+    assert command.bench_evaluation("smoke", store, measure=False) == {}
+    assert command.bench_evaluation("smoke", store, measure=True) == {"smoke": 4.0} and calls == ["smoke"]
+    assert command.bench_evaluation("smoke", store, measure=False) == {"smoke": 4.0}  # cached
+    eps = get_profile("smoke").episodes
+    rates = command.measured_rates({"fig:traj": [spec]}, store, {"smoke": 4.0})
+    assert rates[("ours-mb", "smoke")] == pytest.approx((6.0 + 4.0) / eps)  # not the old code's 60 s
+    assert command.measured_rates({"fig:traj": [spec]}, store)[("ours-mb", "smoke")] == pytest.approx(6.0 / eps)

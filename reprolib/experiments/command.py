@@ -9,7 +9,7 @@ from ..profiles import PROFILE_NAMES
 from .execute import estimate_seconds, run_specs
 from .grid import LABELS, SCENARIOS, make_grid
 from ..validation import ConfigError
-from .store import RunStore, plan_hash, run_hash, shares_plan
+from .store import RunStore, code_kind, plan_hash, run_hash, shares_plan
 
 __all__ = ["add_parser", "main", "status", "measured_rates", "solver_seconds", "plan_estimates"]
 
@@ -48,31 +48,34 @@ def status(labels: dict, store: RunStore) -> dict:
     return out
 
 
-def measured_rates(labels: dict, store: RunStore) -> dict:
+def measured_rates(labels: dict, store: RunStore, evaluation: dict | None = None) -> dict:
     """Seconds per training episode, the median over the store's finished runs, keyed by ``(method, profile)``
     and by ``(setting, profile)`` (``model-free``/``model-based``: the fallback for an unmeasured method).
 
     A run's seconds are its training plus its held-out evaluation phase (``timing.evaluation_seconds``); for
     a stale run (older code) only its training counts, plus the median evaluation phase of the current
-    code's finished runs of the same profile (none known: training only).
+    code's finished runs of the same profile and code kind, else (learners) ``evaluation[profile]`` (seconds,
+    e.g. :func:`bench_evaluation`), else nothing.
     """
     from .. import methods
 
     seen: dict = {}
     states = {s: store.state(s) for s in _distinct(labels)}
-    evals: dict = {}
+    evals: dict = {}  # (code kind, profile) -> evaluation seconds of the current code's runs
     for s, state in states.items():
         ev = (store.meta(s) or {}).get("timing", {}).get("evaluation_seconds") if state == "done" else None
         if ev is not None:
-            evals.setdefault(s.profile, []).append(ev)
-    evals = {p: statistics.median(v) for p, v in evals.items()}
+            evals.setdefault((code_kind(s.method), s.profile), []).append(ev)
+    evals = {**{("learner", p): v for p, v in (evaluation or {}).items()},
+             **{k: statistics.median(v) for k, v in evals.items()}}
     for s, state in states.items():
         if state in ("done", "stale"):
             meta = store.meta(s)
             timing = meta.get("timing", {})
             secs = timing.get("seconds")
             if secs:
-                secs += timing.get("evaluation_seconds", 0.0) if state == "done" else evals.get(s.profile, 0.0)
+                secs += timing.get("evaluation_seconds", 0.0) if state == "done" else \
+                    evals.get((code_kind(s.method), s.profile), 0.0)
                 rate = secs / meta["key"]["profile"]["episodes"]
                 seen.setdefault((s.method, s.profile), {})[s] = rate
                 seen.setdefault((methods.get(s.method).setting, s.profile), {})[s] = rate
@@ -123,7 +126,7 @@ def bench_rates(todo: list, store: RunStore, measure: bool) -> dict:
     iterations' time each) and added."""
     import platform
 
-    from .store import code_version, code_kind
+    from .store import code_version
 
     path = _bench_cache(store)
     cache = json.loads(path.read_text()) if path.is_file() else {}
@@ -143,6 +146,27 @@ def bench_rates(todo: list, store: RunStore, measure: bool) -> dict:
         if key in cache:
             out[(method, profile)] = cache[key]["s_per_episode"]
     return out
+
+
+def bench_evaluation(profile: str, store: RunStore, measure: bool) -> dict:
+    """``{profile: seconds}`` of a learner run's held-out evaluation phase (``reprolib.learners.bench.
+    held_out_evaluation``, batched, ours-mb), cached like :func:`bench_rates`; ``{}`` if not measured."""
+    import platform
+
+    from .store import code_version
+
+    path = _bench_cache(store)
+    cache = json.loads(path.read_text()) if path.is_file() else {}
+    key = f"evaluation|{profile}|{code_version('learner')}|{platform.node()}"
+    if key not in cache and measure:
+        from ..learners.bench import held_out_evaluation
+        from ..provenance import atomic_write_bytes
+
+        print(f"bench: held-out evaluation phase ({profile} profile) ...", flush=True)
+        cache[key] = held_out_evaluation("ours-mb", profile, one_at_a_time=False)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(path, json.dumps(cache, indent=2, sort_keys=True).encode())
+    return {profile: cache[key]["batched_s"]} if key in cache else {}
 
 
 def _distinct(labels: dict) -> list:
@@ -189,7 +213,9 @@ def main(args) -> int:
     want = ("missing", "partial", "stale") if args.stale else ("missing", "partial")
     todo = [s for s in _distinct(labels) if store.state(s) in want]
     if args.action == "plan":
-        rates = measured_rates(labels, store)
+        stale_learners = any(store.state(s) == "stale" and code_kind(s.method) == "learner" for s in todo)
+        ev_bench = bench_evaluation(args.profile, store, args.bench) if stale_learners else {}
+        rates = measured_rates(labels, store, ev_bench)
         solver, n_plans = plan_estimates(todo, store, labels)
         benched = bench_rates([s for s in todo if s not in solver and estimate_seconds(s, rates) is None], store,
                               args.bench)
