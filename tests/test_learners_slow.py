@@ -170,4 +170,5 @@ def test_cartpole_with_package_defaults_keeps_its_peak(seed):
                 profile_overrides={"num_envs": 4, "steps": 128, "eval_every": 0, "checkpoint_every": 100_000})
     r = pd.Series(rec.episodes["return"].to_numpy()).ffill()
     peak, last = float(r.rolling(20).mean().max()), float(r.tail(20).mean())
+    print(f"cartpole defaults seed {seed}: peak 20-iteration mean {peak:.1f}, last 20 {last:.1f}")
     assert last >= 0.9 * peak and last >= 400.0, (seed, peak, last)
