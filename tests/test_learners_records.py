@@ -23,7 +23,8 @@ DATA = Path(__file__).resolve().parent / "data" / "learner_records"
 #: Method overrides that restore the computation of the fixture's code.
 LEGACY: dict = {"ppo__mixed_minibatches": "all-real-rows",   # paper/errata/learner-mixed-minibatch-steps.toml
                 "net__reward_stats": "after-update",          # paper/errata/learner-reward-statistics.toml
-                "ppo__chunk_len": 1}                          # paper/errata/learner-recurrent-training.toml (default)
+                "ppo__chunk_len": 1,                          # paper/errata/learner-recurrent-training.toml (default)
+                "ppo__clip_groups": "agent"}                  # paper/errata/learner-gradient-clip-groups.toml
 
 #: Methods whose records a bug fix changed (no switch restores a bug).
 CHANGED_BY_FIX: dict[str, str] = {

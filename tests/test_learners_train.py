@@ -572,3 +572,27 @@ def test_single_agent_collection_keeps_the_next_episodes_first_observation():
     assert start.sum() >= 3
     assert torch.all(x[start, 0].abs() == 1) and torch.all(x[start, 1] == 0)  # a cue, no query
     assert torch.all(xn[done, 1] == 1)                                         # the answering step
+
+
+def _actor_after_update(method: str, clip_groups: str, vf_coef: float) -> list[torch.Tensor]:
+    core = make_core(swarm(), 2)
+    lr = Learner(get_method(method, ppo__clip_groups=clip_groups, ppo__vf_coef=vf_coef, ppo__max_grad_norm=0.05),
+                 core, seed=0, steps=8, total_iterations=2)
+    lr.run_iteration()
+    return [p.detach().clone() for p in lr.ac.agent_parameters("actor")]
+
+
+@pytest.mark.parametrize("method", ["dppo", "ic3net"])
+def test_network_clip_groups_make_the_actor_update_independent_of_the_value_loss(method):
+    # With separate actor and critic networks the total loss's gradient on the actor is the policy term's
+    # alone; only a clip that covers both networks lets the value loss's size reach the actor's step.
+    same = [_actor_after_update(method, "network", v) for v in (1.0, 50.0)]
+    for a, b in zip(*same):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    joint = [_actor_after_update(method, "agent", v) for v in (1.0, 50.0)]
+    assert any(not torch.equal(a, b) for a, b in zip(*joint))
+
+
+def test_clip_groups_is_checked():
+    with pytest.raises(ConfigError, match="clip_groups"):
+        get_method("dppo", ppo__clip_groups="both")

@@ -144,14 +144,14 @@ class ActorCritic(nn.Module):
         self.hidden = H
 
     # -- parameter groups (per-agent ones have the leading U axis) --------------------------------
-    def agent_parameters(self) -> list[nn.Parameter]:
-        """Parameters with a leading agent axis (actor, heads, per-agent critic)."""
-        ps = list(self.actor.parameters()) + list(self.mu.parameters())
-        ps += [self.log_std] if self.log_std is not None else []
-        ps += list(self.gate_head.parameters()) if self.gate_head is not None else []
-        if not self.central:
-            ps += list(self.critic.parameters()) + list(self.v.parameters())
-        return ps
+    def agent_parameters(self, part: str = "all") -> list[nn.Parameter]:
+        """Parameters with a leading agent axis: ``"actor"`` (trunk, heads, log std), ``"critic"`` (the
+        per-agent critic; none for CPPO) or ``"all"`` of them."""
+        actor = list(self.actor.parameters()) + list(self.mu.parameters())
+        actor += [self.log_std] if self.log_std is not None else []
+        actor += list(self.gate_head.parameters()) if self.gate_head is not None else []
+        critic = [] if self.central else list(self.critic.parameters()) + list(self.v.parameters())
+        return {"actor": actor, "critic": critic, "all": actor + critic}[part]
 
     def shared_parameters(self) -> list[nn.Parameter]:
         """Parameters of the CPPO centralised critic (one network, clipped on its own)."""

@@ -365,7 +365,9 @@ def ppo_update(lr) -> dict:
         batches = _chunk_minibatches(lr, lo, mb_real, mb_model, n_mb, keys)
     else:
         batches = _step_minibatches(lr, real_pos, model_pos, mb_real, mb_model, n_mb, keys)
-    agent_params, shared_params = lr.ac.agent_parameters(), lr.ac.shared_parameters()
+    groups = ([lr.ac.agent_parameters("actor"), lr.ac.agent_parameters("critic")] if p.clip_groups == "network"
+              else [lr.ac.agent_parameters()])
+    shared_params = lr.ac.shared_parameters()
     acc = {k: torch.zeros(U) for k in ("policy_loss", "value_loss", "entropy", "approx_kl", "clipfrac", "grad_norm")}
     count = 0
     for b, out, mask in batches:
@@ -377,7 +379,9 @@ def ppo_update(lr) -> dict:
         loss = (pl - p.ent_coef * ent + p.vf_coef * vl).sum()  # per-agent losses summed
         lr.opt.zero_grad(set_to_none=True)
         loss.backward()
-        gn = clip_grad_norm_per_group_(agent_params, p.max_grad_norm)
+        # per-agent norms before clipping; grad_norm records their joint norm whatever the groups
+        norms = [clip_grad_norm_per_group_(g, p.max_grad_norm) for g in groups if g]
+        gn = norms[0] if len(norms) == 1 else torch.stack(norms).square().sum(0).sqrt()
         if shared_params:
             torch.nn.utils.clip_grad_norm_(shared_params, p.max_grad_norm)
         lr.opt.step()

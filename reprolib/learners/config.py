@@ -42,6 +42,12 @@ class PPOConfig:
         CleanRL's clipped value loss (off: Eq. (61) has no clip).
     max_grad_norm : float
         Per-agent gradient-norm clip (open; 0.5 as CleanRL/MAPPO).
+    clip_groups : {"agent", "network"}
+        What one ``max_grad_norm`` clip covers (paper/errata/learner-gradient-clip-groups.toml).
+        ``"agent"``: an agent's actor and critic together, so a large value gradient shrinks the actor's
+        step; ``"network"``: each agent's actor and its critic separately, so the actor's update does
+        not depend on the value loss's scale (as for CPPO's central critic, which is always clipped on
+        its own).
     norm_adv : bool
         Normalise advantages per agent per minibatch.
     anneal_lr : bool
@@ -82,6 +88,7 @@ class PPOConfig:
     value_loss_scale: float = 1.0
     clip_vloss: bool = False
     max_grad_norm: float = 0.5
+    clip_groups: str = "network"
     norm_adv: bool = True
     anneal_lr: bool = False
     adam_eps: float = 1e-5
@@ -103,6 +110,7 @@ class PPOConfig:
         _check(self.lr > 0, c, "lr", self.lr, "> 0")
         _check(self.minibatch >= 2, c, "minibatch", self.minibatch, ">= 2")
         _check(self.epochs >= 1, c, "epochs", self.epochs, ">= 1")
+        _check(self.clip_groups in ("agent", "network"), c, "clip_groups", self.clip_groups, "'agent', 'network'")
         _check(self.max_grad_norm > 0, c, "max_grad_norm", self.max_grad_norm, "> 0")
         _check(self.recent_iterations >= 1, c, "recent_iterations", self.recent_iterations, ">= 1")
 

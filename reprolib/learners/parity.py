@@ -33,7 +33,8 @@ __all__ = ["CLEANRL_PPO", "CLEANRL_MINIBATCHES", "cleanrl_config", "cleanrl_cart
 CLEANRL_PPO = {
     "ppo__lr": 2.5e-4, "ppo__anneal_lr": True, "ppo__adam_eps": 1e-5, "ppo__epochs": 4, "ppo__clip": 0.2,
     "ppo__ent_coef": 0.01, "ppo__vf_coef": 0.5, "ppo__value_loss_scale": 0.5, "ppo__clip_vloss": True,
-    "ppo__max_grad_norm": 0.5, "ppo__gae_lambda": 0.95, "ppo__gamma": 0.99, "ppo__norm_adv": True,
+    "ppo__max_grad_norm": 0.5, "ppo__clip_groups": "agent",  # one clip over actor and critic
+    "ppo__gae_lambda": 0.95, "ppo__gamma": 0.99, "ppo__norm_adv": True,
     "ppo__recent_iterations": 1, "ppo__bootstrap_truncation": False,  # CleanRL ignores `truncated`
     "net__trunk": "mlp", "net__hidden": 64, "net__obs_norm": False, "net__reward_norm": False,
 }
