@@ -70,8 +70,8 @@ def test_dask_local_cluster_with_two_workers_and_a_stale_rerun(tmp_path, monkeyp
     assert sorted(r["status"] for r in res) == ["computed", "computed"], res
     assert all(store.state(s) == "done" for s in runs)
     ev = store.read(runs[1], "evaluations")  # the final (= only) policy on the held-out episodes of seed 1
-    assert list(ev.policy_episode.unique()) == [0] and len(ev) == eval_episodes("smoke") >= 2
-    assert list(ev.env_seed) == [seed_int(1, EVAL_STREAM, k) for k in range(len(ev))]
+    assert list(ev.policy_episode.unique()) == [0] and len(ev) == 2 * eval_episodes("smoke") >= 4  # mode + sampled
+    assert list(ev[ev.action == "mode"].env_seed) == [seed_int(1, EVAL_STREAM, k) for k in range(eval_episodes("smoke"))]
     execute(runs[1].to_dict(), str(ref.root))
     assert _records(store, runs[1]) == _records(ref, runs[1])  # same bytes as a local run
     # other code: the run is stale and a rerun recomputes it

@@ -191,8 +191,13 @@ def test_store_evaluations_table_equals_per_policy_pettingzoo_evaluations(tmp_pa
     rec = methods.run("dppo", profile="smoke", seed=2, out=out, profile_overrides=over)
     got = execute_mod.evaluations(spec, out, rec)
     n = eval_episodes("smoke")
-    want = pd.concat([_pettingzoo_evaluation(out, n, 2, checkpoint=p).assign(policy_episode=ep)
-                      for ep, p in policy_snapshots(out).items()], ignore_index=True)
-    want = want[["policy_episode", *[c for c in want.columns if c != "policy_episode"]]]
-    assert sorted(got.policy_episode.unique()) == [0, 1] and len(got) == 2 * n
+    want = pd.concat([_pettingzoo_evaluation(out, n, 2, deterministic=mode, checkpoint=p).assign(policy_episode=ep, action=a)
+                      for ep, p in policy_snapshots(out).items() for a, mode in (("mode", True), ("sampled", False))],
+                     ignore_index=True)
+    want = want[["policy_episode", "action", *[c for c in want.columns if c not in ("policy_episode", "action")]]]
+    assert sorted(got.policy_episode.unique()) == [0, 1] and len(got) == 2 * 2 * n
     pd.testing.assert_frame_equal(got, want, check_exact=False, rtol=1e-9, atol=0)
+    # the two action modes are different policies on the same episodes and references
+    m, s = (got[got.action == a].reset_index(drop=True) for a in ("mode", "sampled"))
+    assert (m.env_seed == s.env_seed).all() and (m.random_return == s.random_return).all()
+    assert not np.allclose(m["return"], s["return"])

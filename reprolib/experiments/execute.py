@@ -109,7 +109,11 @@ def evaluations(spec: RunSpec, out: Path, rec) -> "pd.DataFrame":
     """Per-episode metrics on :func:`~reprolib.experiments.store.eval_episodes` held-out episodes
     (environment seeds ``seed_int(seed, EVAL_STREAM, k)``, the same for every method of one seed).
 
-    * a PPO learner: every policy the run saved at an evaluation point
+    Column ``action``: ``"mode"`` (the deterministic action: a learner's mean or argmax, an off-policy
+    competitor's actor, a solver's plan) or ``"sampled"`` (a learner's stochastic policy, the one PPO trains;
+    its action noise from the policy's own generator, so reproducible).
+
+    * a PPO learner: every policy the run saved at an evaluation point, in both action modes
       (:func:`reprolib.learners.train.policy_snapshots`; column ``policy_episode``, the training episode it
       followed; the largest is the final policy) through :func:`reprolib.learners.policy.evaluate`, with the
       reference returns computed once (:func:`reprolib.learners.policy.reference_table`);
@@ -130,24 +134,31 @@ def evaluations(spec: RunSpec, out: Path, rec) -> "pd.DataFrame":
     if code_kind(spec.method) == "learner":
         # the reference returns depend on the episodes only: once for all the run's policies
         refs = reference_table(Scenario.preset(spec.scenario), seeds, resolved_profile(spec).env_options)
-        parts = [evaluate(out, episodes=n, seed=spec.seed, checkpoint=path, references=refs,
-                          out=out / f"evaluation-{ep}.csv").assign(policy_episode=ep)
-                 for ep, path in policy_snapshots(out).items()]
-        df = pd.concat(parts, ignore_index=True)
-        return df[["policy_episode", *[c for c in df.columns if c != "policy_episode"]]]
+        # the mode action and the sampled policy PPO optimises: for an undertrained Gaussian policy they are
+        # different policies (paper/investigations/coupled-vs-random.md), so both are recorded
+        parts = [evaluate(out, episodes=n, seed=spec.seed, checkpoint=path, references=refs, deterministic=mode,
+                          out=out / f"evaluation-{ep}-{name}.csv").assign(policy_episode=ep, action=name)
+                 for ep, path in policy_snapshots(out).items() for name, mode in (("mode", True), ("sampled", False))]
+        return _lead(pd.concat(parts, ignore_index=True))
     scn = Scenario.preset(spec.scenario)
     if getattr(rec, "agent", None) is not None:
         from ..competitors.offpolicy import evaluation_slots
 
         eps = evaluation_slots(rec, seeds, scn, resolved_profile(spec).env_options)
         last = int(rec.episodes["episode"].max())
-        return pd.DataFrame([{"policy_episode": last, "episode": k, "env_seed": s, **episode_sums(rows)}
-                             for k, (s, rows) in enumerate(zip(seeds, eps))])
+        return _lead(pd.DataFrame([{"policy_episode": last, "action": "mode", "episode": k, "env_seed": s,
+                                    **episode_sums(rows)} for k, (s, rows) in enumerate(zip(seeds, eps))]))
     if getattr(rec, "plan", None) is None:
         raise RuntimeError(f"{spec.name()}: its runner returned neither learner snapshots, an agent nor a plan")
     from ..competitors.runner import held_out_rows
 
-    return pd.DataFrame(held_out_rows(scn, rec.plan, seeds))
+    return _lead(pd.DataFrame(held_out_rows(scn, rec.plan, seeds)).assign(action="mode"))
+
+
+def _lead(df: "pd.DataFrame") -> "pd.DataFrame":
+    """``df`` with the columns that identify an evaluation (``policy_episode``, ``action``) first."""
+    first = [c for c in ("policy_episode", "action") if c in df.columns]
+    return df[[*first, *[c for c in df.columns if c not in first]]].reset_index(drop=True)
 
 
 def episode_sums(rows: list[dict]) -> dict:

@@ -60,8 +60,9 @@ __all__ = ["SCHEMA", "TABLES", "EVAL_EPISODES", "eval_episodes", "SLOT_COLUMNS",
            "code_version", "code_kind", "spec_code_version", "hashed_modules", "default_root", "records_bytes",
            "COMMITTED_PROFILES", "FLOAT_FORMAT"]
 
-#: Version of the record layout; part of every key (2: the ``evaluations`` table).
-SCHEMA = 2
+#: Version of the record layout; part of every key (2: the ``evaluations`` table; 3: its ``action`` column,
+#: mode and sampled evaluations of every learner policy).
+SCHEMA = 3
 #: Record tables of a run (``<name>.csv.gz``).
 TABLES = ("episodes", "agents", "slots", "evaluations")
 #: Held-out evaluation episodes per evaluated policy or plan, by profile (>= 20 for Fig. 6's CDFs; smoke

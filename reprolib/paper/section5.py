@@ -423,15 +423,19 @@ def ensure_runs(profile: str = "smoke", scenarios=None, store=None, jobs: int = 
 
 
 # ------------------------------------------------------------------- held-out evaluations (schema 2)
-def evaluation_metrics(ev: pd.DataFrame, final_only: bool = True) -> pd.DataFrame:
+def evaluation_metrics(ev: pd.DataFrame, final_only: bool = True, action: str | None = "mode") -> pd.DataFrame:
     """Per-episode Section V metrics of the run store's ``evaluations`` table (one row per held-out episode).
 
     Learner rows (episode sums ``throughput_bits``, ``offloaded_bits``, ``energy_total_j``; ``policy_episode``
     = the training episode the evaluated policy followed) and solver rows (the final plan's rates
     ``throughput_bps``, ``data_rate_bps``) get ``throughput``, ``data_rate`` [kbit/s], ``energy`` [kJ] and ``ee``
-    [bit/J]. ``final_only``: keep each run's last policy (a solver has one plan).
+    [bit/J]. ``final_only``: keep each run's last policy (a solver has one plan). ``action``: keep the
+    ``"mode"`` (deterministic; the Section V default) or ``"sampled"`` evaluations (learners; solvers and
+    off-policy actors only have ``"mode"``), None: both (schema >= 3; earlier tables are all mode).
     """
     df = ev.copy()
+    if action is not None and "action" in df:
+        df = df[df["action"] == action]
     if final_only and "policy_episode" in df:
         pe = df["policy_episode"].fillna(-1)
         df = df[pe == pe.groupby(df["run"]).transform("max")]
