@@ -100,6 +100,8 @@ def cmd_bench(args) -> int:
         from .env import bench as mod
     elif args.target == "competitors":
         from .competitors import bench as mod
+    elif args.target == "runs":
+        from .experiments import bench as mod
     else:
         from .learners import bench as mod
     if args.baseline is not None and args.target != "train":
@@ -254,7 +256,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.set_defaults(func=cmd_reproduce)
 
     bn = sub.add_parser("bench", help="speed benchmarks (ratios measured side by side in one run)")
-    bn.add_argument("target", choices=["system", "env", "train", "competitors"])
+    bn.add_argument("target", choices=["system", "env", "train", "competitors", "runs"])
     bn.add_argument("--json", action="store_true", help="print one JSON object")
     bn.add_argument("--quick", action="store_true", help="fewer repetitions")
     bn.add_argument("--baseline", metavar="CHECKOUT",
