@@ -477,11 +477,17 @@ def _band(ax, x, mean, lo, hi, m, **kw):
         ax.fill_between(np.asarray(x)[ok], np.asarray(lo)[ok], np.asarray(hi)[ok], color=st["color"], alpha=0.2, lw=0)
 
 
-def convergence_figure(curves: Mapping[str, pd.DataFrame], panels: Mapping[str, Sequence[str]], window_note: str):
+#: Line styles of the reference policies' levels (:func:`reprolib.paper.section5.reference_levels`).
+REFERENCE_STYLES = {"straight line": (0, (5, 2)), "random": (0, (1, 1.5)), "zero action": (0, (3, 1, 1, 1))}
+
+
+def convergence_figure(curves: Mapping[str, pd.DataFrame], panels: Mapping[str, Sequence[str]], window_note: str,
+                       references: Mapping[str, Mapping[str, float]] | None = None):
     """Fig. 5: smoothed episode return vs training episode, one panel per setting, mean and 95 % CI over seeds.
 
     ``curves``: preset -> :func:`reprolib.paper.section5.convergence_curves` frame; ``panels``: panel title ->
-    method ids. One row of panels per preset.
+    method ids. One row of panels per preset. ``references``: preset -> reference policy -> mean return,
+    drawn as grey horizontal lines (:data:`REFERENCE_STYLES`).
     """
     plt = _plt()
     presets = list(curves)
@@ -494,6 +500,8 @@ def convergence_figure(curves: Mapping[str, pd.DataFrame], panels: Mapping[str, 
                 g = c[c.method == m]
                 if len(g):
                     _band(ax, g.episode, g["mean"], g.ci_low, g.ci_high, m)
+            for name, level in (references or {}).get(sc, {}).items():
+                ax.axhline(level, color="0.45", lw=0.8, ls=REFERENCE_STYLES.get(name, "--"), label=name)
             ax.set(title=f"{title}, {sc} preset", xlabel="training episode", ylabel="episode return (Eq. (49))")
             ax.legend(loc="lower right", fontsize=6, frameon=False)
     fig.text(0.5, -0.01, window_note, ha="center", fontsize=7, color="0.4")

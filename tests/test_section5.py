@@ -200,3 +200,31 @@ def test_report_names_every_claim_its_notebook_and_verdict(tmp_path):
     assert report.label_notebook("fig:convergence") == "10_convergence.ipynb"
     assert report.label_notebook("tab:sota") == "12_sota_table.ipynb"
     assert "| paper | " in text and "not checkable" in text
+
+
+def test_zero_action_returns_equal_one_pettingzoo_episode_per_seed():
+    """The batched zero-action reference equals stepping the PettingZoo env with zeros, seed by seed."""
+    from reprolib.env.pz import parallel_env
+    from reprolib.scenario import Scenario
+
+    seeds = [11, 12345]
+    got = s5.zero_action_returns("coupled", seeds)
+    for s, g in zip(seeds, got):
+        env = parallel_env(Scenario.preset("coupled"))
+        env.reset(seed=s)
+        total = 0.0
+        while env.agents:
+            _, r, _, _, _ = env.step({a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents})
+            total += sum(float(v) for v in r.values())
+        assert g == pytest.approx(total, rel=1e-9)
+    assert got[0] != got[1]  # different episodes
+    with pytest.raises(ConfigError, match="env_seeds"):
+        s5.zero_action_returns("coupled", [])
+
+
+def test_reference_levels_count_each_env_seed_once():
+    ev = pd.DataFrame({"env_seed": [5, 5, 7], "random_return": [1.0, 1.0, 4.0],
+                       "straight_line_return": [2.0, 2.0, 6.0]})
+    lv = s5.reference_levels(ev, "paper", "smoke")
+    assert lv["random"] == 2.5 and lv["straight line"] == 4.0
+    assert lv["zero action"] == pytest.approx(float(np.mean(s5.zero_action_returns("paper", [5, 7]))))

@@ -28,7 +28,8 @@ __all__ = ["RESULTS_PROFILES", "METRIC_COLUMNS", "Loaded", "results_profile", "l
            "smoothing_window", "smooth", "mean_ci", "curve_summary", "episodes_to_90pct", "curve_roughness",
            "convergence_curves", "final_episodes", "checkpoint_table", "CHECKPOINTS", "agent_losses",
            "trajectory_measures", "mean_trajectories", "sweep_summary", "side_by_side",
-           "evaluation_metrics", "final_policy_episodes", "solver_episodes", "presets", "ensure_runs"]
+           "evaluation_metrics", "final_policy_episodes", "solver_episodes", "presets", "ensure_runs",
+           "zero_action_returns", "reference_levels"]
 
 #: Results profiles read by a notebook run of each profile, first found first (see the module docstring).
 RESULTS_PROFILES = {"smoke": ("smoke",), "quick": ("quick",), "paper": ("paper", "quick")}
@@ -478,3 +479,40 @@ def solver_episodes(label: str, profile: str, scenario: str, store=None) -> pd.D
         return None
     df, _ = final_policy_episodes(label, profile, scenario, store)
     return df[df["method"].map(lambda m: not methods.get(m).learned)]
+
+
+def zero_action_returns(scenario: str, env_seeds, env_options=None) -> np.ndarray:
+    """Returns of the constant zero action on the episodes of ``env_seeds`` (one batch of the UAV core).
+
+    The zero action is what an untrained Gaussian policy's mode (its mean) starts at: every UAV hovers,
+    every RIS element takes the phase in the middle of its range and the offloading shares sit at their
+    midpoint (``paper/investigations/coupled-vs-random.md``). Episodes, seeding and the return (Eq. (49),
+    summed over UAVs and slots) are those of the random and straight-line references that every run stores
+    (:func:`reprolib.learners.policy.reference_table`), so the three levels are comparable episode by episode.
+    """
+    from ..learners.policy import _copy_seeds, _episode_returns  # the references' own episode loop and seeding
+    from ..learners.train import make_uav_core
+    from ..scenario import Scenario
+
+    seeds = [int(x) for x in env_seeds]
+    if not seeds:
+        raise ConfigError("env_seeds = [] is invalid: need at least one environment seed")
+    core = make_uav_core(len(seeds), 0, Scenario.preset(scenario), **dict(env_options or {}))
+    zero = np.zeros((core.batch, core.num_agents, core.act_dim), np.float32)
+    return _episode_returns(core, lambda _obs: zero, _copy_seeds(seeds))
+
+
+def reference_levels(ev: pd.DataFrame, scenario: str, profile: str) -> dict[str, float]:
+    """Mean return of the reference policies over the held-out episodes of an ``evaluations`` table.
+
+    ``random`` and ``straight line`` are the stored ``random_return`` / ``straight_line_return`` (each env
+    seed counted once); ``zero action`` is :func:`zero_action_returns` on the same env seeds under the env
+    options of the results ``profile``. Used as horizontal reference lines of Fig. 5 and in notebook 11.
+    """
+    from ..profiles import get_profile
+
+    one = ev.drop_duplicates("env_seed").sort_values("env_seed")
+    zero = zero_action_returns(scenario, one["env_seed"], get_profile(profile).env_options)
+    return {"random": float(one["random_return"].mean()),
+            "straight line": float(one["straight_line_return"].mean()),
+            "zero action": float(np.mean(zero))}
