@@ -228,3 +228,24 @@ def test_reference_levels_count_each_env_seed_once():
     lv = s5.reference_levels(ev, "paper", "smoke")
     assert lv["random"] == 2.5 and lv["straight line"] == 4.0
     assert lv["zero action"] == pytest.approx(float(np.mean(s5.zero_action_returns("paper", [5, 7]))))
+
+
+def test_finished_runs_reports_the_final_policy_of_each_done_run(tmp_path):
+    from reprolib.paper import report
+
+    store = RunStore(tmp_path)
+    spec = next(s for s in specs("fig:comparison", "paper", "paper") if s.method == "dppo" and s.seed == 0)
+    store.path(spec).mkdir(parents=True)
+    (store.path(spec) / "run.json").write_text(json.dumps({"code_version": code_version("learner"),
+                                                          "timing": {"seconds": 12.5}}))
+    pd.DataFrame({"policy_episode": [49, 49, 99, 99, 99, 99], "action": ["mode", "sampled"] * 3,
+                  "env_seed": [1, 1, 1, 1, 2, 2], "return": [1.0, 2.0, 10.0, 20.0, 30.0, 40.0],
+                  "random_return": [5.0, 5.0, 5.0, 5.0, 7.0, 7.0], "straight_line_return": 8.0}
+                 ).to_csv(store.path(spec) / "evaluations.csv.gz", index=False)
+    fr = report.finished_runs("paper", store)
+    assert len(fr) == 1  # every other run of the grid is missing
+    r = fr.iloc[0]
+    assert (r.method, r.scenario, r.seed) == ("dppo", "paper", 0)
+    assert (r["mode"], r["sampled"], r["random"], r["straight_line"]) == (20.0, 30.0, 6.0, 8.0)  # final policy only
+    assert r.train_seconds == 12.5
+    assert "dppo | paper | 0 |" in "\n".join(report._finished_section("paper", store))

@@ -18,7 +18,7 @@ from ..provenance import atomic_write_text, repo_root
 from .claims import load_claims, table_values
 from .index import SECTIONS
 
-__all__ = ["write", "render", "runs_summary", "label_notebook"]
+__all__ = ["write", "render", "runs_summary", "label_notebook", "finished_runs"]
 
 
 def label_notebook(label: str) -> str:
@@ -64,6 +64,57 @@ def runs_summary(vt: pd.DataFrame, store=None) -> tuple[pd.DataFrame, dict]:
     return pd.DataFrame(rows), dict(versions)
 
 
+def finished_runs(profile: str = "paper", store=None) -> pd.DataFrame:
+    """Every finished (current-code) run of ``profile`` in the store, also of labels not yet complete.
+
+    One row per run directory: method, preset, seed, training seconds, and the mean held-out return of the
+    final policy's mode and sampled actions next to the random and straight-line references of the same
+    episodes (the run's ``evaluations`` table). What the report shows of a profile before its grid is complete.
+    """
+    from ..experiments import RunStore
+    from ..experiments.grid import make_grid
+    from ..experiments.store import run_hash
+
+    st = store if isinstance(store, RunStore) else RunStore(store)
+    rows, seen = [], set()
+    for spec_list in make_grid(profile).values():
+        for s in spec_list:
+            h = run_hash(s)
+            if h in seen or st.state(s) != "done":
+                continue
+            seen.add(h)
+            ev = st.read(s, "evaluations")
+            ev = ev[ev["policy_episode"].fillna(-1) == ev["policy_episode"].fillna(-1).max()] if len(ev) else ev
+            ret = ev.groupby(ev["action"] if "action" in ev else pd.Series("mode", index=ev.index))["return"].mean()
+            rows.append({"method": s.method, "scenario": s.scenario, "seed": s.seed,
+                         "overrides": ", ".join(f"{k}={v}" for k, v in s.method_overrides + s.profile_overrides),
+                         "train_seconds": (st.meta(s) or {}).get("timing", {}).get("seconds"),
+                         "mode": ret.get("mode", np.nan), "sampled": ret.get("sampled", np.nan),
+                         "random": ev["random_return"].mean() if "random_return" in ev else np.nan,
+                         "straight_line": ev["straight_line_return"].mean() if "straight_line_return" in ev else np.nan,
+                         "directory": os.path.relpath(st.path(s), repo_root())})
+    cols = ["method", "scenario", "seed", "overrides", "train_seconds", "mode", "sampled", "random", "straight_line",
+            "directory"]
+    return pd.DataFrame(rows, columns=cols).sort_values(["scenario", "method", "seed"], ignore_index=True)
+
+
+def _finished_section(profile: str, store=None) -> list[str]:
+    fr = finished_runs(profile, store)
+    out = ["", f"### Finished `{profile}`-profile runs so far", "",
+           f"{len(fr)} runs (`reprolib runs status --profile {profile}` lists what remains). Mean held-out return of "
+           "each final policy (mode and sampled action) and of the reference policies on the same episodes "
+           "(`reprolib.paper.report.finished_runs`):", ""]
+    if not len(fr):
+        return out + ["none yet", ""]
+    out += ["| method | preset | seed | overrides | training s | mode | sampled | random | straight line | directory |",
+            "|---|---|---:|---|---:|---:|---:|---:|---:|---|"]
+    for r in fr.to_dict("records"):
+        out.append(f"| {r['method']} | {r['scenario']} | {r['seed']} | {r['overrides']} | {_fmt(r['train_seconds'])} | "
+                   f"{_fmt(r['mode'])} | {_fmt(r['sampled'])} | {_fmt(r['random'])} | {_fmt(r['straight_line'])} | "
+                   f"`{r['directory']}` |")
+    return out + [""]
+
+
 def _fmt(x) -> str:
     return "" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.4g}"
 
@@ -104,6 +155,8 @@ def render(vt: pd.DataFrame, profile: str, store=None) -> str:
         out.append(f"| `{r['label']}` ({label_notebook(r['label'])}) | {r['scenario']} | {r['profile']} | {r['runs']} | "
                    f"{r.get('seeds', '')} | {r.get('train_seconds', '')} | {r.get('not_available', '')} | "
                    f"`{r.get('directory', '')}`: {r.get('hashes', '')} |")
+    if profile == "paper":
+        out += _finished_section("paper", store)
     out += ["", "## Verdicts", "", "Counts per preset:", "", "| preset | " + " | ".join(counts.columns) + " |",
             "|---|" + "---:|" * len(counts.columns)]
     for sc, r in counts.iterrows():
