@@ -162,6 +162,9 @@ def test_cartpole_with_package_defaults_keeps_its_peak(seed):
     # 150k steps and declined to 105-187 by 500k. 4 copies x 128 steps, 976 iterations (500k steps);
     # per-iteration mean episode return: the last 20 iterations must hold >= 90% of the best
     # 20-iteration mean and reach 400. Minutes per seed on a free core.
+    # Measured (peak / last 20): clip over actor + critic together ("agent", before 3fada8e) 500/451, 500/228,
+    # 379/187; per network ("network", the default since) 500/488.1, 500/433.2 (fails: the last 100 iterations
+    # oscillate between 384 and 500 at the constant learning rate), 500/495.1 (16 min per seed, 3 in parallel).
     import pandas as pd
 
     from reprolib.learners.train import train
