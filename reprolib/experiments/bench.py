@@ -4,14 +4,18 @@ The same set of short runs (``runs`` seeds of one learned method on the quick pr
 training episodes; each run still does its whole held-out evaluation) is computed three times into fresh
 temporary stores: one local worker, ``workers`` local processes, and a ``distributed.LocalCluster`` of
 ``workers`` single-threaded worker processes. Reported per setting: wall seconds of
-:func:`~reprolib.experiments.execute.run_specs` (process start, imports and record writing included) and the
-scaling efficiency ``T_1 / (workers * T_w)`` (1 = ideal). As a reproducibility check, every setting must
+:func:`~reprolib.experiments.execute.run_specs` (process start, imports and record writing included), the
+scaling efficiency ``T_1 / (workers * T_w)`` (1 = ideal), and, to tell a slow worker from an idle one, the
+mean seconds one run spends inside its worker (``run_seconds``, from each run's ``run.json``) and the
+``utilisation`` ``sum of run seconds / (workers * T_w)``: low utilisation is scheduling or start-up overhead,
+a high ``run_seconds`` against ``local_1`` is a slower process (contention, allocator, threads). As a reproducibility check, every setting must
 publish byte-identical record files (``records_identical``). The three settings run back to back in one
 process, so they see the same machine; on a loaded machine the efficiency is an underestimate.
 """
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import platform
 import tempfile
@@ -34,6 +38,12 @@ def _fingerprint(root: Path) -> dict[str, str]:
         if p.is_file() and rel.parts[0] not in (".work", ".plans", ".locks") and p.name != "run.json":
             out[rel.as_posix()] = hashlib.sha256(p.read_bytes()).hexdigest()
     return out
+
+
+def _run_seconds(root: Path) -> list[float]:
+    """Seconds each published run under ``root`` spent training and evaluating in its worker (``run.json``)."""
+    timings = [json.loads(p.read_text())["timing"] for p in sorted(root.rglob("run.json")) if ".work" not in p.parts]
+    return [t["call_seconds"] + t["evaluation_seconds"] for t in timings]
 
 
 def _timed(specs: list[RunSpec], root: Path, **kw) -> float:
@@ -79,7 +89,10 @@ def run(quick: bool = False, *, method: str = "dppo", runs: int = 4, episodes: i
                     seconds = _timed(specs, root, scheduler=client)
             else:
                 seconds = _timed(specs, root, jobs=kw["jobs"])
-            settings[name] = {"seconds": seconds, "workers": kw.get("jobs", kw.get("dask_workers"))}
+            w = kw.get("jobs", kw.get("dask_workers"))
+            per_run = _run_seconds(root)
+            settings[name] = {"seconds": seconds, "workers": w, "run_seconds": sum(per_run) / len(per_run),
+                              "utilisation": sum(per_run) / (w * seconds)}
             prints[name] = _fingerprint(root)
     t1 = settings["local_1"]["seconds"]
     for s in settings.values():
@@ -98,7 +111,8 @@ def format(result: dict) -> str:  # noqa: A001 - name fixed by the CLI interface
              f"{', '.join(f'{x:.2f}' for x in result['load_average'])}"]
     for name, s in result["settings"].items():
         lines.append(f"  {name:<24} {s['seconds']:8.1f} s   speedup {s['speedup']:5.2f}x   "
-                     f"efficiency {100 * s['efficiency']:5.1f}%")
+                     f"efficiency {100 * s['efficiency']:5.1f}%   {s['run_seconds']:6.1f} s per run in its worker, "
+                     f"utilisation {100 * s['utilisation']:5.1f}%")
     lines.append(f"  records byte-identical across settings: {result['records_identical']} "
                  f"({result['record_files']} files)")
     return "\n".join(lines)
