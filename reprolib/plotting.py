@@ -503,9 +503,16 @@ def convergence_figure(curves: Mapping[str, pd.DataFrame], panels: Mapping[str, 
             for name, level in (references or {}).get(sc, {}).items():
                 ax.axhline(level, color="0.45", lw=0.8, ls=REFERENCE_STYLES.get(name, "--"), label=name)
             ax.set(title=f"{title}, {sc} preset", xlabel="training episode", ylabel="episode return (Eq. (49))")
-            ax.legend(loc="lower right", fontsize=6, frameon=False)
-    fig.text(0.5, -0.01, window_note, ha="center", fontsize=7, color="0.4")
-    fig.tight_layout()
+            # the methods in the panel (its upper left is free: the curves start low), the references once below
+            hl = [(h, lab) for h, lab in zip(*ax.get_legend_handles_labels()) if lab not in REFERENCE_STYLES]
+            if hl:
+                ax.legend(*zip(*hl), loc="upper left", fontsize=6, frameon=False, ncol=2)
+    refs = [(h, lab) for h, lab in zip(*axes[0, 0].get_legend_handles_labels()) if lab in REFERENCE_STYLES]
+    fig.tight_layout(rect=(0, 0.04 if refs else 0, 1, 1))
+    if refs:
+        fig.legend(*zip(*refs), loc="lower center", bbox_to_anchor=(0.5, 0.0), ncol=len(refs), fontsize=7,
+                   frameon=False)
+    fig.text(0.5, -0.02, window_note, ha="center", fontsize=7, color="0.4")
     return fig
 
 

@@ -188,7 +188,7 @@ def curve_roughness(curve) -> float:
 def curve_summary(ep: pd.DataFrame, metric: str = "episode_reward") -> pd.DataFrame:
     """Per (method, seed): final smoothed value, episodes to 90 %, roughness of the raw curve, window."""
     rows = []
-    for (m, s), g in ep.sort_values("episode").groupby(["method", "seed"], sort=False):
+    for (m, s), g in ep.sort_values("episode", kind="stable").groupby(["method", "seed"]):  # rows by method, seed
         y = g[metric].to_numpy(float)
         w = smoothing_window(len(y))
         sm = smooth(y, w)
