@@ -106,7 +106,11 @@ def cmd_bench(args) -> int:
         from .learners import bench as mod
     if args.baseline is not None and args.target != "train":
         raise UsageError(f"--baseline is invalid for bench {args.target}: only bench train compares checkouts")
+    if args.baseline_only and args.baseline is None:
+        raise UsageError("--baseline-only is invalid without --baseline CHECKOUT")
     kw = {"baseline": args.baseline} if args.baseline is not None else {}
+    if args.baseline_only:
+        kw["baseline_only"] = True
     _print(mod.run(quick=args.quick, **kw), args.json, mod.format)
     return 0
 
@@ -262,6 +266,9 @@ def build_parser() -> argparse.ArgumentParser:
     bn.add_argument("--baseline", metavar="CHECKOUT",
                     help="train: also measure the reprolib checkout at CHECKOUT (e.g. main before a change) side by "
                          "side with this one, alternating in fresh processes")
+    bn.add_argument("--baseline-only", action="store_true",
+                    help="train: measure only the side-by-side comparison with --baseline (paper-profile ours-mb, "
+                         "quick-profile ours-mb and dppo)")
     bn.set_defaults(func=cmd_bench)
 
     th = sub.add_parser("theory", help="appendix theory checks").add_subparsers(dest="action", required=True)

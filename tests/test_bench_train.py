@@ -56,15 +56,21 @@ def _toy_learner(method="ours-mb"):
 def test_phase_clock_covers_the_parts_and_restores_what_it_wraps():
     lr = _toy_learner()
     originals = (algorithm.collect, algorithm.fit_model, algorithm.branch, algorithm.ppo_update,
-                 kinematics.project_acceleration)
+                 kinematics.project_acceleration, algorithm.clip_grad_norm_per_group_, torch.Tensor.backward)
     with bench._phase_clock(lr) as acc:
         lr.run_iteration()
-    assert {"collect", "acting", "model_fit", "branched_rollouts", "ppo_epochs"} <= set(acc)
+    assert {"collect", "acting", "model_fit", "branched_rollouts", "ppo_epochs", *bench.PPO_PARTS} <= set(acc)
     assert all(v > 0 for k, v in acc.items() if k != "guard")
     assert acc["acting"] < acc["collect"]
+    assert sum(acc[k] for k in bench.PPO_PARTS) < acc["ppo_epochs"]
     assert (algorithm.collect, algorithm.fit_model, algorithm.branch, algorithm.ppo_update,
-            kinematics.project_acceleration) == originals
-    assert "forward" not in vars(lr.ac)  # the instance wrapper is gone
+            kinematics.project_acceleration, algorithm.clip_grad_norm_per_group_, torch.Tensor.backward) == originals
+    assert "forward" not in vars(lr.ac) and "step" not in vars(lr.opt)  # the instance wrappers are gone
+
+
+def test_baseline_only_needs_a_baseline(capsys):
+    assert main(["bench", "train", "--baseline-only"]) != 0
+    assert "--baseline-only is invalid without --baseline" in capsys.readouterr().err
 
 
 def test_flop_count_of_a_stacked_layer_forward_and_backward():

@@ -46,6 +46,9 @@ __all__ = ["run", "format", "paper_run", "gemm_peak", "held_out_evaluation"]
 
 PAPER_EPISODES = 2000
 
+#: Parts of the PPO epochs timed inside ``ppo_epochs`` by :func:`_phase_clock` (the rest is ``ppo_other``).
+PPO_PARTS = ("ppo_forward", "ppo_backward", "ppo_clip", "ppo_adam")
+
 
 def _paper_core(num_envs: int = 1):
     """The UAV env at Section V scale, or the synthetic swarm stand-in when it is not importable."""
@@ -107,8 +110,9 @@ def _phase_clock(lr):
 
     Parts: ``collect`` (step I), ``acting`` (the networks' forward passes inside it), the kinematic
     ``guard`` (:func:`reprolib.system.kinematics.project_acceleration`, inside the environment step),
-    ``model_fit`` (II), ``branched_rollouts`` (III), ``ppo_epochs`` (IV); the environment step itself is
-    ``Learner.env_seconds``. With ``flops`` given (a ``FlopCounterMode``), also the matmul FLOPs counted per part.
+    ``model_fit`` (II), ``branched_rollouts`` (III), ``ppo_epochs`` (IV) and inside it ``ppo_forward``
+    (the networks' forward passes), ``ppo_backward`` (``Tensor.backward``), ``ppo_clip`` (the per-agent
+    gradient clip) and ``ppo_adam`` (the optimiser step); the environment step itself is ``Learner.env_seconds``.
     """
     from . import algorithm
     from ..system import kinematics
@@ -135,21 +139,30 @@ def _phase_clock(lr):
                         ("ppo_update", "ppo_epochs")):
         wrap(algorithm, name, label)
     wrap(kinematics, "project_acceleration", "guard")
-    forward = lr.ac.forward
+    wrap(algorithm, "clip_grad_norm_per_group_", "ppo_clip")
 
-    def acting(*a, **k):
-        if not stack or stack[-1] != "collect":
-            return forward(*a, **k)
-        t0 = time.perf_counter()
-        try:
-            return forward(*a, **k)
-        finally:
-            acc["acting"] += time.perf_counter() - t0
-    lr.ac.forward = acting
+    def inside(f, parent, label):
+        """``f`` timed as ``label`` when called directly inside the part ``parent``."""
+        def timed(*a, **k):
+            if not stack or stack[-1] != parent:
+                return f(*a, **k)
+            t0 = time.perf_counter()
+            try:
+                return f(*a, **k)
+            finally:
+                acc[label] += time.perf_counter() - t0
+        return timed
+
+    forward, step, backward = lr.ac.forward, lr.opt.step, torch.Tensor.backward
+    fwd_collect, fwd_ppo = inside(forward, "collect", "acting"), inside(forward, "ppo_epochs", "ppo_forward")
+    lr.ac.forward = lambda *a, **k: (fwd_ppo if stack and stack[-1] == "ppo_epochs" else fwd_collect)(*a, **k)
+    lr.opt.step = inside(step, "ppo_epochs", "ppo_adam")
+    torch.Tensor.backward = inside(backward, "ppo_epochs", "ppo_backward")
     try:
         yield acc
     finally:
-        del lr.ac.forward
+        torch.Tensor.backward = backward
+        del lr.ac.forward, lr.opt.step
         for mod, name, f in saved:
             setattr(mod, name, f)
 
@@ -242,6 +255,8 @@ def paper_run(steady: int = 2, method: str = "ours-mb", profile: str = "paper", 
         p = {"env_step": env, "guard": acc["guard"], "env_other": env - acc["guard"], "acting": acc["acting"],
              "collect_other": acc["collect"] - env - acc["acting"], "model_fit": acc["model_fit"],
              "branched_rollouts": acc["branched_rollouts"], "ppo_epochs": acc["ppo_epochs"],
+             **{k: acc[k] for k in PPO_PARTS},
+             "ppo_other": acc["ppo_epochs"] - sum(acc[k] for k in PPO_PARTS),
              "iteration_other": total - acc["collect"] - acc["model_fit"] - acc["branched_rollouts"]
              - acc["ppo_epochs"]}
         for k, v in p.items():
@@ -376,15 +391,21 @@ spec = importlib.util.spec_from_file_location("reprolib.learners._bench_probe", 
 mod = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(mod)
 import reprolib
-print(json.dumps({"reprolib": reprolib.__file__, **mod.paper_run(int(sys.argv[2]))}))
+print(json.dumps({"reprolib": reprolib.__file__,
+                  **mod.paper_run(int(sys.argv[2]), method=sys.argv[3], profile=sys.argv[4],
+                                  count_flops=sys.argv[4] == "paper")}))
 """
 
+#: ``(method, profile)`` cases of :func:`compare`: the paper profile's ours-mb run and two quick-profile runs.
+COMPARE_CASES = (("ours-mb", "paper"), ("ours-mb", "quick"), ("dppo", "quick"))
 
-def _probe(root: str, steady: int) -> dict:
-    """:func:`paper_run` of the ``reprolib`` checkout at ``root``, measured by this file, in a fresh process."""
+
+def _probe(root: str, steady: int, method: str = "ours-mb", profile: str = "paper") -> dict:
+    """:func:`paper_run` of the ``reprolib`` checkout at ``root``, measured by this file, in a fresh process
+    (FLOPs counted for the paper profile only)."""
     env = {**os.environ, "PYTHONPATH": str(root), "OMP_NUM_THREADS": "1"}
-    out = subprocess.run([sys.executable, "-c", _PROBE, __file__, str(steady)], env=env, cwd=tempfile.gettempdir(),
-                         capture_output=True, text=True, check=False)
+    out = subprocess.run([sys.executable, "-c", _PROBE, __file__, str(steady), method, profile], env=env,
+                         cwd=tempfile.gettempdir(), capture_output=True, text=True, check=False)
     if out.returncode:
         raise RuntimeError(f"bench train --baseline: the probe of {root} failed:\n{out.stderr[-2000:]}")
     res = json.loads(out.stdout.strip().splitlines()[-1])
@@ -393,23 +414,32 @@ def _probe(root: str, steady: int) -> dict:
     return res
 
 
-def compare(baseline: str, rounds: int = 2, steady: int = 2) -> dict:
-    """Before/after: :func:`paper_run` of the checkout ``baseline`` and of this one, alternating in fresh
-    processes (``rounds`` each, so that a change of machine load hits both), the medians and their ratios."""
+def compare(baseline: str, rounds: int = 2, steady: int = 2, cases=COMPARE_CASES) -> dict:
+    """Before/after: :func:`paper_run` of the checkout ``baseline`` and of this one for each ``(method, profile)``
+    of ``cases``, alternating in fresh processes (``rounds`` each, so that a change of machine load hits both),
+    the medians and their ratios (``speedup`` = baseline / current)."""
     here = str(pathlib.Path(__file__).resolve().parents[2])
-    runs: dict = {"baseline": [], "current": []}
+    out = {"baseline_root": str(baseline), "current_root": here, "rounds": rounds, "cases": {}}
+    runs = {f"{m}/{p}": {"baseline": [], "current": []} for m, p in cases}
     for _ in range(rounds):
-        runs["baseline"].append(_probe(baseline, steady))
-        runs["current"].append(_probe(here, steady))
-    keys = ("projected_s", "projected_training_s", "s_per_iteration", "flop_floor_ratio")
-    med = {side: {k: float(np.median([r[k] for r in rs])) for k in keys} for side, rs in runs.items()}
-    parts = {side: {k: float(np.median([r["breakdown_s_per_iteration"][k] for r in rs]))
-                    for k in rs[0]["breakdown_s_per_iteration"]} for side, rs in runs.items()}
-    writing = {side: float(np.median([r["record_writing"]["projected_s"] for r in rs])) for side, rs in runs.items()}
-    return {"baseline_root": str(baseline), "current_root": here, "rounds": rounds,
-            "median": med, "breakdown_s_per_iteration": parts, "record_writing_projected_s": writing,
-            "speedup": {k: med["baseline"][k] / med["current"][k] for k in keys if k != "flop_floor_ratio"},
-            "runs": runs}
+        for m, p in cases:
+            runs[f"{m}/{p}"]["baseline"].append(_probe(baseline, steady, m, p))
+            runs[f"{m}/{p}"]["current"].append(_probe(here, steady, m, p))
+    for case, rs in runs.items():
+        keys = ("projected_s", "projected_training_s", "s_per_iteration") + \
+            (("flop_floor_ratio",) if "flop_floor_ratio" in rs["current"][0] else ())
+        med = {side: {k: float(np.median([r[k] for r in v])) for k in keys} for side, v in rs.items()}
+        med = {side: {**d, "s_per_episode": d["s_per_iteration"] / rs[side][0]["num_envs"]} for side, d in med.items()}
+        parts = {side: {k: float(np.median([r["breakdown_s_per_iteration"][k] for r in v]))
+                        for k in v[0]["breakdown_s_per_iteration"]} for side, v in rs.items()}
+        out["cases"][case] = {
+            "median": med, "breakdown_s_per_iteration": parts,
+            "speedup": {k: med["baseline"][k] / med["current"][k] for k in med["current"] if k != "flop_floor_ratio"},
+            "part_speedup": {k: parts["baseline"][k] / parts["current"][k] for k in parts["current"]
+                             if parts["current"][k] > 0 and parts["baseline"][k] > 0},
+            "s_per_iteration_each": {side: [r["s_per_iteration"] for r in v] for side, v in rs.items()},
+            "runs": rs}
+    return out
 
 
 def _time_env(core, n: int) -> float:
@@ -464,15 +494,20 @@ def _matmul_flops(ac: ActorCritic, rows: int) -> float:
                if n.endswith("weight") and p.dim() == 3)
 
 
-def run(quick: bool = False, baseline: str | None = None) -> dict:
+def run(quick: bool = False, baseline: str | None = None, baseline_only: bool = False) -> dict:
     """Measure the training speed figures (JSON-serialisable dict).
 
     ``baseline``: a checkout of ``reprolib`` (e.g. ``main`` before a change) measured side by side with this
-    one (:func:`compare`).
+    one (:func:`compare`); with ``baseline_only`` nothing else is measured.
     """
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
+        if baseline_only:
+            if baseline is None:
+                raise ValueError("baseline_only needs a baseline checkout")
+            return {"threads": 1, "quick": bool(quick),
+                    "before_after": compare(baseline, rounds=1 if quick else 3, steady=1 if quick else 2)}
         B = PROFILES["paper"].num_envs
         core1, env_name = _paper_core(1)
         coreB, _ = _paper_core(B)
@@ -489,6 +524,7 @@ def run(quick: bool = False, baseline: str | None = None) -> dict:
         x_dim = core1.local_obs_dim + (core1.obs_dim - core1.local_obs_dim)
         sp = _speedup(core1.num_agents, int(x_dim), int(core1.act_dim), 0.05 if quick else 0.3)
         paper = paper_run(1 if quick else 2)
+        quick_run = paper_run(1 if quick else 3, profile="quick", count_flops=False)
         held_out = held_out_evaluation("ours-mb", "quick", episodes=4 if quick else None)
         res = {
             "env": env_name, "num_agents": int(core1.num_agents), "horizon": int(core1.horizon or 100),
@@ -500,6 +536,7 @@ def run(quick: bool = False, baseline: str | None = None) -> dict:
             "projection_ours_mb_paper_profile": proj,
             "projected_2000_episodes_s": {k: v["projected_s"] for k, v in proj.items()},
             "paper_run_ours_mb": paper,
+            "quick_run_ours_mb": quick_run,
             "flop_floor_ratio": paper["flop_floor_ratio"],
             "held_out_evaluation_quick_ours_mb": held_out,
             "targets": {"speedup_at_batch16_and_update": 5.0, "ours_mb_2000_episodes_s": 300.0,
@@ -537,12 +574,11 @@ def format(result: dict) -> str:  # noqa: A001 - name fixed by the CLI interface
                      f"({v['s_per_episode']:.3f} s/episode; {v['warmup_iterations']} warm-up x "
                      f"{v['s_per_warmup_iteration']:.2f} s; {v['evaluations']} evals x {v['s_per_evaluation']:.2f} s)"
                      f" -> {p:.0f} s ({p / 60:.1f} min; target <= 5 min)")
+    for key in ("paper_run_ours_mb", "quick_run_ours_mb"):
+        if result.get(key):
+            lines += _breakdown_lines(result[key])
     pr = result.get("paper_run_ours_mb")
     if pr:
-        lines.append(f"paper-profile ours-mb run, B = {pr['num_envs']}: {pr['s_per_iteration']:.2f} s per steady "
-                     f"iteration ({pr['iterations']} iterations); where it goes:")
-        for k, v in pr["breakdown_s_per_iteration"].items():
-            lines.append(f"  {k:<18} {v:7.3f} s  {100 * pr['breakdown_share'][k]:5.1f} %")
         w = pr["record_writing"]
         lines.append(f"  record writing: {w['checkpoints']} checkpoints (every {w['checkpoint_every_episodes']} episodes), "
                      f"largest {w['largest_checkpoint_bytes'] / 1e9:.2f} GB, {w['s_per_gb']:.1f} s/GB -> "
@@ -560,6 +596,25 @@ def format(result: dict) -> str:  # noqa: A001 - name fixed by the CLI interface
     if ba:
         lines.append(f"before ({ba['baseline_root']}) / after ({ba['current_root']}), medians of {ba['rounds']} "
                      "alternating runs each:")
-        for k, v in ba["speedup"].items():
-            lines.append(f"  {k:<22} {ba['median']['baseline'][k]:8.2f} -> {ba['median']['current'][k]:8.2f}  x{v:.2f}")
+        for case, c in ba["cases"].items():
+            lines.append(f"  {case}:")
+            for k, v in c["speedup"].items():
+                lines.append(f"    {k:<22} {c['median']['baseline'][k]:8.3f} -> {c['median']['current'][k]:8.3f}  "
+                             f"x{v:.2f}")
+            lines.append("    parts (s per iteration): " + ", ".join(
+                f"{k} {c['breakdown_s_per_iteration']['baseline'][k]:.3f} -> "
+                f"{c['breakdown_s_per_iteration']['current'][k]:.3f}" for k in c["breakdown_s_per_iteration"]["current"]))
     return "\n".join(lines)
+
+
+#: Breakdown entries that are parts of the entry above them (indented in :func:`format`).
+_SUB_PARTS = ("guard", "env_other") + PPO_PARTS + ("ppo_other",)
+
+
+def _breakdown_lines(pr: dict) -> list[str]:
+    lines = [f"{pr['profile']}-profile {pr['method']} run, B = {pr['num_envs']}: {pr['s_per_iteration']:.2f} s per "
+             f"steady iteration ({pr['iterations']} iterations); where it goes:"]
+    for k, v in pr["breakdown_s_per_iteration"].items():
+        ind = "    " if k in _SUB_PARTS else "  "
+        lines.append(f"{ind}{k:<18} {v:7.3f} s  {100 * pr['breakdown_share'][k]:5.1f} %")
+    return lines
