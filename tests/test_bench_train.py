@@ -59,13 +59,16 @@ def test_phase_clock_covers_the_parts_and_restores_what_it_wraps():
                  kinematics.project_acceleration, algorithm.clip_grad_norm_per_group_, torch.Tensor.backward)
     with bench._phase_clock(lr) as acc:
         lr.run_iteration()
-    assert {"collect", "acting", "model_fit", "branched_rollouts", "ppo_epochs", *bench.PPO_PARTS} <= set(acc)
-    assert all(v > 0 for k, v in acc.items() if k != "guard")
-    assert acc["acting"] < acc["collect"]
+    parts = {"collect", "acting", "env_step", "model_fit", "branched_rollouts", "ppo_epochs", *bench.PPO_PARTS}
+    assert parts <= set(acc) and {f"cpu/{k}" for k in parts} <= set(acc)
+    assert all(v > 0 for k, v in acc.items() if k in parts)
+    assert acc["acting"] + acc["env_step"] < acc["collect"]
     assert sum(acc[k] for k in bench.PPO_PARTS) < acc["ppo_epochs"]
+    b = bench._breakdown(acc, 1e3)
+    assert b["ppo_other"] == acc["ppo_epochs"] - sum(acc[k] for k in bench.PPO_PARTS) and b["env_step"] == acc["env_step"]
     assert (algorithm.collect, algorithm.fit_model, algorithm.branch, algorithm.ppo_update,
             kinematics.project_acceleration, algorithm.clip_grad_norm_per_group_, torch.Tensor.backward) == originals
-    assert "forward" not in vars(lr.ac) and "step" not in vars(lr.opt)  # the instance wrappers are gone
+    assert "forward" not in vars(lr.ac) and "step" not in vars(lr.opt) and "step" not in vars(lr.core)
 
 
 def test_baseline_only_needs_a_baseline(capsys):

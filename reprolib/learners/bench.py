@@ -108,11 +108,13 @@ def _measure(method: str, num_envs: int, steady: int) -> dict:
 def _phase_clock(lr):
     """Seconds spent in each part of Algorithm 1 while the block runs (wrappers, restored on exit).
 
-    Parts: ``collect`` (step I), ``acting`` (the networks' forward passes inside it), the kinematic
-    ``guard`` (:func:`reprolib.system.kinematics.project_acceleration`, inside the environment step),
+    Parts: ``collect`` (step I), ``acting`` (the networks' forward passes inside it), ``env_step`` (the
+    core's step) and inside it the kinematic ``guard`` (:func:`reprolib.system.kinematics.project_acceleration`),
     ``model_fit`` (II), ``branched_rollouts`` (III), ``ppo_epochs`` (IV) and inside it ``ppo_forward``
     (the networks' forward passes), ``ppo_backward`` (``Tensor.backward``), ``ppo_clip`` (the per-agent
-    gradient clip) and ``ppo_adam`` (the optimiser step); the environment step itself is ``Learner.env_seconds``.
+    gradient clip) and ``ppo_adam`` (the optimiser step). Wall seconds under the part's name and this
+    process's CPU seconds under ``cpu/<name>`` (on a loaded machine the CPU seconds vary less: the wall time
+    also counts the time other processes hold the core).
     """
     from . import algorithm
     from ..system import kinematics
@@ -121,50 +123,54 @@ def _phase_clock(lr):
     stack: list = []
     saved = []
 
-    def wrap(mod, name, label):
-        f = getattr(mod, name)
-        saved.append((mod, name, f))
-
-        def timed(*a, **k):
+    def timed(f, label, parent=None):
+        """``f`` timed as ``label`` (only when called directly inside the part ``parent``, if given)."""
+        def call(*a, **k):
+            if parent is not None and (not stack or stack[-1] != parent):
+                return f(*a, **k)
             stack.append(label)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             try:
                 return f(*a, **k)
             finally:
                 acc[label] += time.perf_counter() - t0
+                acc["cpu/" + label] += time.process_time() - c0
                 stack.pop()
-        setattr(mod, name, timed)
+        return call
+
+    def wrap(mod, name, label):
+        saved.append((mod, name, getattr(mod, name)))
+        setattr(mod, name, timed(getattr(mod, name), label))
 
     for name, label in (("collect", "collect"), ("fit_model", "model_fit"), ("branch", "branched_rollouts"),
                         ("ppo_update", "ppo_epochs")):
         wrap(algorithm, name, label)
     wrap(kinematics, "project_acceleration", "guard")
     wrap(algorithm, "clip_grad_norm_per_group_", "ppo_clip")
-
-    def inside(f, parent, label):
-        """``f`` timed as ``label`` when called directly inside the part ``parent``."""
-        def timed(*a, **k):
-            if not stack or stack[-1] != parent:
-                return f(*a, **k)
-            t0 = time.perf_counter()
-            try:
-                return f(*a, **k)
-            finally:
-                acc[label] += time.perf_counter() - t0
-        return timed
-
     forward, step, backward = lr.ac.forward, lr.opt.step, torch.Tensor.backward
-    fwd_collect, fwd_ppo = inside(forward, "collect", "acting"), inside(forward, "ppo_epochs", "ppo_forward")
+    fwd_collect, fwd_ppo = timed(forward, "acting", "collect"), timed(forward, "ppo_forward", "ppo_epochs")
     lr.ac.forward = lambda *a, **k: (fwd_ppo if stack and stack[-1] == "ppo_epochs" else fwd_collect)(*a, **k)
-    lr.opt.step = inside(step, "ppo_epochs", "ppo_adam")
-    torch.Tensor.backward = inside(backward, "ppo_epochs", "ppo_backward")
+    lr.opt.step = timed(step, "ppo_adam", "ppo_epochs")
+    torch.Tensor.backward = timed(backward, "ppo_backward", "ppo_epochs")
+    lr.core.step = timed(lr.core.step, "env_step", "collect")
     try:
         yield acc
     finally:
         torch.Tensor.backward = backward
-        del lr.ac.forward, lr.opt.step
+        del lr.ac.forward, lr.opt.step, lr.core.step
         for mod, name, f in saved:
             setattr(mod, name, f)
+
+
+def _breakdown(acc: dict, total: float, prefix: str = "") -> dict:
+    """One iteration's parts from :func:`_phase_clock`'s sums (``prefix = "cpu/"``: its CPU seconds)."""
+    a = {k[len(prefix):]: v for k, v in acc.items() if k.startswith(prefix) and "/" not in k[len(prefix):]}
+    a = collections.defaultdict(float, a)
+    return {"env_step": a["env_step"], "guard": a["guard"], "env_other": a["env_step"] - a["guard"],
+            "acting": a["acting"], "collect_other": a["collect"] - a["env_step"] - a["acting"],
+            "model_fit": a["model_fit"], "branched_rollouts": a["branched_rollouts"], "ppo_epochs": a["ppo_epochs"],
+            **{k: a[k] for k in PPO_PARTS}, "ppo_other": a["ppo_epochs"] - sum(a[k] for k in PPO_PARTS),
+            "iteration_other": total - a["collect"] - a["model_fit"] - a["branched_rollouts"] - a["ppo_epochs"]}
 
 
 def gemm_peak(min_seconds: float = 0.2) -> float:
@@ -243,24 +249,18 @@ def paper_run(steady: int = 2, method: str = "ours-mb", profile: str = "paper", 
         t0 = time.perf_counter()
         lr.run_iteration()
         t_warm.append(time.perf_counter() - t0)
-    parts, totals = collections.defaultdict(list), []
+    parts, cpu_parts, totals, cpu_totals = collections.defaultdict(list), collections.defaultdict(list), [], []
     for _ in range(steady):
-        e0 = lr.env_seconds
         with _phase_clock(lr) as acc:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             lr.run_iteration()
-            total = time.perf_counter() - t0
+            total, cpu = time.perf_counter() - t0, time.process_time() - c0
         totals.append(total)
-        env = lr.env_seconds - e0
-        p = {"env_step": env, "guard": acc["guard"], "env_other": env - acc["guard"], "acting": acc["acting"],
-             "collect_other": acc["collect"] - env - acc["acting"], "model_fit": acc["model_fit"],
-             "branched_rollouts": acc["branched_rollouts"], "ppo_epochs": acc["ppo_epochs"],
-             **{k: acc[k] for k in PPO_PARTS},
-             "ppo_other": acc["ppo_epochs"] - sum(acc[k] for k in PPO_PARTS),
-             "iteration_other": total - acc["collect"] - acc["model_fit"] - acc["branched_rollouts"]
-             - acc["ppo_epochs"]}
-        for k, v in p.items():
+        cpu_totals.append(cpu)
+        for k, v in _breakdown(acc, total).items():
             parts[k].append(v)
+        for k, v in _breakdown(acc, cpu, "cpu/").items():
+            cpu_parts[k].append(v)
     eval_core, _ = _paper_core(1)
     t0 = time.perf_counter()
     lr.evaluate(eval_core, seed=seed_int(0, 2000))
@@ -278,6 +278,8 @@ def paper_run(steady: int = 2, method: str = "ours-mb", profile: str = "paper", 
            "s_per_evaluation": t_eval, "evaluations": n_eval,
            "breakdown_s_per_iteration": breakdown,
            "breakdown_share": {k: v / ts for k, v in breakdown.items()},
+           "cpu_s_per_iteration": float(np.median(cpu_totals)),
+           "cpu_breakdown_s_per_iteration": {k: float(np.median(v)) for k, v in cpu_parts.items()},
            "record_writing": writing,
            "projected_training_s": training, "projected_s": projected}
     if not count_flops:
@@ -426,18 +428,22 @@ def compare(baseline: str, rounds: int = 2, steady: int = 2, cases=COMPARE_CASES
             runs[f"{m}/{p}"]["baseline"].append(_probe(baseline, steady, m, p))
             runs[f"{m}/{p}"]["current"].append(_probe(here, steady, m, p))
     for case, rs in runs.items():
-        keys = ("projected_s", "projected_training_s", "s_per_iteration") + \
+        keys = ("projected_s", "projected_training_s", "s_per_iteration", "cpu_s_per_iteration") + \
             (("flop_floor_ratio",) if "flop_floor_ratio" in rs["current"][0] else ())
         med = {side: {k: float(np.median([r[k] for r in v])) for k in keys} for side, v in rs.items()}
         med = {side: {**d, "s_per_episode": d["s_per_iteration"] / rs[side][0]["num_envs"]} for side, d in med.items()}
-        parts = {side: {k: float(np.median([r["breakdown_s_per_iteration"][k] for r in v]))
-                        for k in v[0]["breakdown_s_per_iteration"]} for side, v in rs.items()}
+        parts, cpu_parts = ({side: {k: float(np.median([r[field][k] for r in v])) for k in v[0][field]}
+                             for side, v in rs.items()}
+                            for field in ("breakdown_s_per_iteration", "cpu_breakdown_s_per_iteration"))
         out["cases"][case] = {
-            "median": med, "breakdown_s_per_iteration": parts,
+            "median": med, "breakdown_s_per_iteration": parts, "cpu_breakdown_s_per_iteration": cpu_parts,
+            "cpu_part_speedup": {k: cpu_parts["baseline"][k] / cpu_parts["current"][k] for k in cpu_parts["current"]
+                                 if cpu_parts["current"][k] > 0 and cpu_parts["baseline"][k] > 0},
             "speedup": {k: med["baseline"][k] / med["current"][k] for k in med["current"] if k != "flop_floor_ratio"},
             "part_speedup": {k: parts["baseline"][k] / parts["current"][k] for k in parts["current"]
                              if parts["current"][k] > 0 and parts["baseline"][k] > 0},
             "s_per_iteration_each": {side: [r["s_per_iteration"] for r in v] for side, v in rs.items()},
+            "cpu_s_per_iteration_each": {side: [r["cpu_s_per_iteration"] for r in v] for side, v in rs.items()},
             "runs": rs}
     return out
 
@@ -601,9 +607,9 @@ def format(result: dict) -> str:  # noqa: A001 - name fixed by the CLI interface
             for k, v in c["speedup"].items():
                 lines.append(f"    {k:<22} {c['median']['baseline'][k]:8.3f} -> {c['median']['current'][k]:8.3f}  "
                              f"x{v:.2f}")
-            lines.append("    parts (s per iteration): " + ", ".join(
-                f"{k} {c['breakdown_s_per_iteration']['baseline'][k]:.3f} -> "
-                f"{c['breakdown_s_per_iteration']['current'][k]:.3f}" for k in c["breakdown_s_per_iteration"]["current"]))
+            cp = c["cpu_breakdown_s_per_iteration"]
+            lines.append("    parts (CPU s per iteration): " + ", ".join(
+                f"{k} {cp['baseline'][k]:.3f} -> {cp['current'][k]:.3f}" for k in cp["current"]))
     return "\n".join(lines)
 
 
