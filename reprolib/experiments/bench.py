@@ -8,8 +8,8 @@ temporary stores: one local worker, ``workers`` local processes, and a ``distrib
 scaling efficiency ``T_1 / (workers * T_w)`` (1 = ideal), and, to tell a slow worker from an idle one, the
 mean seconds one run spends inside its worker (``run_seconds``, from each run's ``run.json``) and the
 ``utilisation`` ``sum of run seconds / (workers * T_w)``: low utilisation is scheduling or start-up overhead,
-a high ``run_seconds`` against ``local_1`` is a slower process (contention, allocator, threads). As a reproducibility check, every setting must
-publish byte-identical record files (``records_identical``). The three settings run back to back in one
+a high ``run_seconds`` against ``local_1`` is a slower process (contention, allocator, threads). As a
+reproducibility check, every setting must publish byte-identical record files (``records_identical``). The three settings run back to back in one
 process, so they see the same machine; on a loaded machine the efficiency is an underestimate.
 """
 from __future__ import annotations
