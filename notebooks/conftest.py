@@ -5,9 +5,10 @@ throwaway directory. The kernels inherit this environment.
 
 The Section V notebooks that read training runs (notebook metadata ``reprolib.needs_runs``): before the first of
 them executes, the smoke run
-set (every label of :mod:`reprolib.experiments.grid` at the smoke profile, paper preset) is computed into the
-smoke store (``build/runs``, or ``$REPROLIB_RUNS``) by :func:`reprolib.paper.section5.ensure_runs` - real runs,
-computed once and reused while the code version is unchanged; xdist workers share it under a lock.
+set (every label of :mod:`reprolib.experiments.grid` at the smoke profile, paper preset) is brought up to date
+in the store (``paper/results/smoke``, or ``$REPROLIB_RUNS``) by :func:`reprolib.paper.section5.ensure_runs`: the
+runs are committed, so only the missing or stale ones (computed by other code) are computed here - real runs,
+reused while the code version is unchanged; xdist workers share the work under a lock.
 """
 import functools
 import json

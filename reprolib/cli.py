@@ -243,7 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
                                     "it regenerates the committed figures/ and paper/REPORT.md, both scenario "
                                     "presets, from the committed results in paper/results/ (no training); the "
                                     "other profiles write build/figures-PROFILE/ (figures/ stays untouched unless "
-                                    "--figures figures is given) and smoke reads the smoke runs in build/runs/.")
+                                    "--figures figures is given) and smoke reads the committed smoke runs.")
     rp.add_argument("--profile", default="paper", choices=PROFILE_NAMES,
                     help="size of the run: paper = Section V from the committed results (default), quick = "
                          "minutes, smoke = seconds per notebook (CI)")

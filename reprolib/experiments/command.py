@@ -26,7 +26,7 @@ def add_parser(sub) -> None:
     p.add_argument("--only", choices=list(LABELS), help="one paper label")
     p.add_argument("--jobs", type=int, default=1, help="local worker processes")
     p.add_argument("--scheduler", help="Dask scheduler address instead of local processes")
-    p.add_argument("--store", help="store root (default: paper/results for quick/paper, build/runs for smoke)")
+    p.add_argument("--store", help="store root (default: paper/results, the committed store; $REPROLIB_RUNS overrides it)")
     p.add_argument("--stale", action="store_true", help="run: also recompute stale runs")
     p.add_argument("--json", action="store_true", help="status: one JSON object keyed by label")
     p.add_argument("--bench", action="store_true",
@@ -113,10 +113,10 @@ def plan_estimates(todo: list, store: RunStore, labels: dict) -> tuple[dict, int
 
 
 def _bench_cache(store: RunStore):
-    """Where bench rates are cached: the store root, else the uncommitted smoke store (never paper/results)."""
-    from .store import default_root
+    """Where bench rates are cached: the store root, else ``build/runs`` (host-specific: never paper/results)."""
+    from ..provenance import repo_root
 
-    return (store.root if store.root is not None else default_root("smoke")) / "bench_rates.json"
+    return (store.root if store.root is not None else repo_root() / "build" / "runs") / "bench_rates.json"
 
 
 def bench_rates(todo: list, store: RunStore, measure: bool) -> dict:

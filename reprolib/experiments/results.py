@@ -57,7 +57,7 @@ def load(label: str, table: str = "episodes", *, profile: str = "paper", scenari
     methods : list of str, optional
         Only these method ids (e.g. the implemented ones of ``tab:sota``).
     store : RunStore or path, optional
-        Default: the committed results (``paper/results/``) for quick/paper, ``build/runs`` otherwise.
+        Default: the committed results (``paper/results/``, or ``$REPROLIB_RUNS``).
     stale : {"warn", "error", "allow"}
         What to do with runs computed by other code.
 

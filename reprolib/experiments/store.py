@@ -79,8 +79,10 @@ FLOAT_FORMAT = "%.7g"
 #: columns per evaluation and would make the committed results about 15x larger).
 SLOT_COLUMNS = ("episode", "slot", "agent", "reward", "position_x", "position_y", "position_z",
                 "throughput_bits", "data_rate_bps", "energy_total_j", "ee_u")
-#: Profiles whose results are committed under ``paper/results/``; others go to ``build/runs/``.
-COMMITTED_PROFILES = ("quick", "paper")
+#: Profiles whose results are committed under ``paper/results/``; others go to ``build/runs/``. The smoke runs
+#: are committed too (about 1.5 MB): CI then reads them instead of computing them for 7-8 minutes, and computes
+#: only the ones a code change made stale (``paper/results/README.md``).
+COMMITTED_PROFILES = ("smoke", "quick", "paper")
 #: Modules (relative to the package) that do not change any run's numbers.
 CODE_EXCLUDE = ("experiments", "paper", "theory", "cli.py", "figures.py", "plotting.py", "reproduce.py",
                 "provenance.py", "bench.py", "__main__.py")

@@ -4,8 +4,8 @@ The notebooks never train: they call :func:`load` (one tidy table over the runs 
 :func:`reprolib.experiments.load`) and the reductions below, then plot with :mod:`reprolib.plotting` and
 assert on the reduced data. Conventions shared by every result:
 
-* **which results**: a notebook run with profile ``smoke`` reads the smoke runs (``build/runs``, produced by
-  the test run or ``reprolib runs run --profile smoke``); ``quick`` reads the committed quick runs;
+* **which results**: a notebook run with profile ``smoke`` reads the committed smoke runs (``paper/results/smoke``;
+  the test run recomputes the stale ones, as does ``reprolib runs run --profile smoke``); ``quick`` reads the committed quick runs;
   ``paper`` reads the committed paper-profile runs of a label when all of them exist and otherwise the
   committed quick runs (:data:`RESULTS_PROFILES`); the profile actually read is in every caption, manifest
   entry and in ``paper/REPORT.md``;
