@@ -1,4 +1,4 @@
-"""``reprolib runs plan|run|status``: the command line of the run store (wired into :mod:`reprolib.cli`)."""
+"""``reprolib runs plan|run|status|revalidate``: the command line of the run store (wired into :mod:`reprolib.cli`)."""
 from __future__ import annotations
 
 import json
@@ -18,8 +18,11 @@ STATES = ("done", "stale", "running", "partial", "missing", "unavailable")
 
 def add_parser(sub) -> None:
     """Add the ``runs`` subcommand to an ``argparse`` subparsers object."""
-    p = sub.add_parser("runs", help="the experiment grid of Section V: plan, run, status")
-    p.add_argument("action", choices=["plan", "run", "status"])
+    p = sub.add_parser("runs", help="the experiment grid of Section V: plan, run, status, revalidate")
+    p.add_argument("action", choices=["plan", "run", "status", "revalidate"],
+                   help="revalidate: recompute a sample of the stale runs per method at the current code and, if "
+                        "every record file is byte-identical, accept that method's stale runs as current "
+                        "(reprolib/experiments/revalidate.py; evidence, not proof)")
     p.add_argument("--profile", default="smoke", choices=PROFILE_NAMES, help="profile of the grid")
     p.add_argument("--scenario", action="append", choices=SCENARIOS,
                    help="scenario preset; repeat for several (default: all)")
@@ -32,20 +35,31 @@ def add_parser(sub) -> None:
     p.add_argument("--bench", action="store_true",
                    help="plan: measure a rate (reprolib bench train's projection of a short run, now, on this machine) "
                         "for every learned method without a finished run in the store; cached per code version")
+    p.add_argument("--sample", type=int, default=1, help="revalidate: runs recomputed per method and code version")
+    p.add_argument("--seed", type=int, default=0, help="revalidate: seed of the sample's choice")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=main)
 
 
 def status(labels: dict, store: RunStore) -> dict:
-    """``{label: {state: count}}`` plus each state's runs (``runs``) for every label of ``labels``."""
+    """``{label: {state: count}}`` plus each state's runs (``runs``) for every label of ``labels``; ``revalidated``
+    counts the done runs of earlier code accepted by ``reprolib runs revalidate``."""
     cache: dict = {}
     out = {}
     for lab, specs in labels.items():
         states = [cache.setdefault(s, store.state(s)) for s in specs]
         c = Counter(states)
         out[lab] = {**{k: c.get(k, 0) for k in STATES}, "total": len(specs),
+                    "revalidated": sum(v == "done" and _revalidated(s, store) for s, v in zip(specs, states)),
                     "runs": {k: [s.name() for s, v in zip(specs, states) if v == k] for k in STATES if c.get(k)}}
     return out
+
+
+def _revalidated(spec, store: RunStore) -> bool:
+    """A done run computed by other code (accepted through the store's equivalence file)."""
+    from .store import spec_code_version
+
+    return store.meta(spec)["code_version"] != spec_code_version(spec)
 
 
 def measured_rates(labels: dict, store: RunStore, evaluation: dict | None = None) -> dict:
@@ -196,7 +210,8 @@ def main(args) -> int:
     st = status(labels, store)
     if args.action == "status":
         if args.json:
-            print(json.dumps({k: {s: v[s] for s in (*STATES, "total")} for k, v in st.items()}, indent=2))
+            print(json.dumps({k: {s: v[s] for s in (*STATES, "total", "revalidated")} for k, v in st.items()},
+                             indent=2))
         else:
             print(f"{'label':<17}" + "".join(f"{s:>12}" for s in (*STATES, "total")))
             for lab, v in st.items():
@@ -206,10 +221,16 @@ def main(args) -> int:
                   + f"{sum(distinct.values()):>12}")
             plans = {plan_hash(s): store.plan_path(s).is_dir() for s in _distinct(labels)
                      if shares_plan(s) and store.state(s) != "unavailable"}
+            rv = sum(store.state(s) == "done" and _revalidated(s, store) for s in _distinct(labels))
+            if rv:
+                print(f"{rv} of the done runs were computed by earlier code and accepted by `reprolib runs revalidate` "
+                      "(code-equivalence.json in the store root)")
             if plans:
                 print(f"solver plans (shared by a solver's runs of all seeds): {sum(plans.values())} of {len(plans)} "
                       "in the store")
         return 0
+    if args.action == "revalidate":
+        return _revalidate(args, labels, store)
     want = ("missing", "partial", "stale") if args.stale else ("missing", "partial")
     todo = [s for s in _distinct(labels) if store.state(s) in want]
     if args.action == "plan":
@@ -257,3 +278,22 @@ def main(args) -> int:
     for r in failed:
         print(f"failed: {r['spec']['method']}/s{r['spec']['seed']}: {r['error']}")
     return 1 if failed else 0
+
+
+def _revalidate(args, labels: dict, store: RunStore) -> int:
+    from .revalidate import revalidate
+
+    report = revalidate(_distinct(labels), store, sample=args.sample, seed=args.seed, jobs=args.jobs,
+                        scheduler=args.scheduler, progress=not args.no_progress)
+    if not report:
+        print("no stale runs: nothing to revalidate")
+        return 0
+    for r in report:
+        head = (f"{r['profile']}/{r['method']}: {r['runs']} stale runs of code {r['old']}; "
+                f"{len(r['sample'])} recomputed at {r['new']}")
+        if r["identical"]:
+            print(f"{head}: every record file identical, accepted ({', '.join(r['sample'])})")
+        else:
+            print(f"{head}: DIFFERENT, the runs stay stale - "
+                  + "; ".join(f"{k}: {', '.join(v)}" for k, v in r["differing"].items()))
+    return 0 if all(r["identical"] for r in report) else 1

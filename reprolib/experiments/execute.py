@@ -197,7 +197,7 @@ def execute(spec: dict, root: str | None = None, wait_plan: bool = True) -> dict
     try:
         with store.claim(s) as work:
             meta = store.meta(s)
-            if meta is not None and meta["code_version"] == spec_code_version(s):
+            if meta is not None and store.is_current(s, meta):
                 status = "done"
             else:
                 _fresh_work(work, spec_code_version(s))

@@ -21,7 +21,10 @@ quick and paper grids fit the 50 MB budget (Parquet's per-column metadata alone 
 A run directory appears only complete: records are written into ``<root>/.work/<hash>/`` (where the
 learner's checkpoint makes an interrupted run resumable) and the finished directory is renamed into place.
 A published run whose ``code_version`` differs from the current code's is *stale*: listed, never silently
-used. ``code_version`` hashes the syntax trees, without docstrings, of the modules that determine a run's
+used - unless ``reprolib runs revalidate`` recomputed a sample of that method's stale runs at the current code
+and got every record file back byte for byte; the store root's :data:`EQUIVALENCE_FILE` then lists the
+(profile, method, old version, new version) and its evidence, and the method's runs of the old version count as
+done (:meth:`RunStore.is_current`; :mod:`reprolib.experiments.revalidate`). ``code_version`` hashes the syntax trees, without docstrings, of the modules that determine a run's
 numbers (:data:`CODE_EXCLUDE` lists the ones that determine none), so documentation edits keep runs current.
 The set depends on the kind of run (:func:`code_kind`): a learner run does not hash the solver competitors
 (:data:`KIND_EXCLUDE`), so a change to ``reprolib/competitors/`` leaves the learner runs current; any other
@@ -58,7 +61,7 @@ from .grid import RunSpec
 __all__ = ["SCHEMA", "TABLES", "EVAL_EPISODES", "eval_episodes", "SLOT_COLUMNS", "CODE_EXCLUDE", "KIND_EXCLUDE",
            "RunStore", "run_key", "run_hash", "plan_key", "plan_hash", "shares_plan", "Busy", "PlanBusy",
            "code_version", "code_kind", "spec_code_version", "hashed_modules", "default_root", "records_bytes",
-           "COMMITTED_PROFILES", "FLOAT_FORMAT"]
+           "COMMITTED_PROFILES", "FLOAT_FORMAT", "EQUIVALENCE_FILE", "equivalences", "equivalent"]
 
 #: Version of the record layout; part of every key (2: the ``evaluations`` table; 3: its ``action`` column,
 #: mode and sampled evaluations of every learner policy).
@@ -88,6 +91,30 @@ CODE_EXCLUDE = ("experiments", "paper", "theory", "cli.py", "figures.py", "plott
                 "provenance.py", "bench.py", "__main__.py")
 #: Kinds of run (:func:`code_kind`) -> further modules they do not depend on.
 KIND_EXCLUDE = {"learner": ("competitors",), "other": ()}
+
+
+#: File in a store root listing code versions accepted as equivalent by ``reprolib runs revalidate``.
+EQUIVALENCE_FILE = "code-equivalence.json"
+
+
+def equivalences(root: str | os.PathLike) -> list[dict]:
+    """The entries of ``root``'s :data:`EQUIVALENCE_FILE` (empty if there is none)."""
+    p = Path(root) / EQUIVALENCE_FILE
+    try:
+        return _read_equivalences(str(p), p.stat().st_mtime_ns)
+    except FileNotFoundError:
+        return []
+
+
+@lru_cache(maxsize=8)
+def _read_equivalences(path: str, mtime_ns: int) -> list[dict]:
+    return json.loads(Path(path).read_text())["entries"]
+
+
+def equivalent(root: str | os.PathLike, profile: str, method: str, old: str, new: str) -> dict | None:
+    """The entry of :func:`equivalences` that accepts ``method``'s ``profile`` runs of code ``old`` under ``new``."""
+    return next((e for e in equivalences(root) if (e["profile"], e["method"], e["old"], e["new"])
+                 == (profile, method, old, new)), None)
 
 
 def default_root(profile: str) -> Path:
@@ -287,7 +314,7 @@ class RunStore:
             return "unavailable"
         meta = self.meta(spec)
         if meta is not None:
-            return "done" if meta["code_version"] == spec_code_version(spec) else "stale"
+            return "done" if self.is_current(spec, meta) else "stale"
         lock = self.work(spec).with_suffix(".lock")
         if lock.exists():
             try:
@@ -296,6 +323,13 @@ class RunStore:
             except Busy:
                 return "running"
         return "partial" if self.work(spec).is_dir() else "missing"
+
+    def is_current(self, spec: RunSpec, meta: dict) -> bool:
+        """Whether the published run ``meta`` (its ``run.json``) holds what the current code computes for ``spec``:
+        the same code version, or one :func:`equivalent` to it for this method and profile."""
+        cur = spec_code_version(spec)
+        return meta["code_version"] == cur or equivalent(self.base(spec), spec.profile, spec.method,
+                                                         meta["code_version"], cur) is not None
 
     @contextlib.contextmanager
     def claim(self, spec: RunSpec, create: bool = True) -> Iterator[Path]:

@@ -36,6 +36,7 @@ def runs_summary(vt: pd.DataFrame, store=None) -> tuple[pd.DataFrame, dict]:
     """Per (label, preset): results profile, runs, seeds, training seconds and run directories; and the code versions."""
     from ..experiments import RunStore
     from ..experiments.grid import specs
+    from ..experiments.store import EQUIVALENCE_FILE, spec_code_version
     from . import section5 as s5
 
     st = store if isinstance(store, RunStore) else RunStore(store)
@@ -54,7 +55,10 @@ def runs_summary(vt: pd.DataFrame, store=None) -> tuple[pd.DataFrame, dict]:
         for s, m in zip(sp, metas):
             if m and st.path(s) not in seen:
                 seen.add(st.path(s))
-                versions[m["code_version"]] += 1
+                cv = m["code_version"]
+                versions[cv if cv == spec_code_version(s) else
+                         f"{cv} (earlier code of {s.method}, accepted by `reprolib runs revalidate`: "
+                         f"{EQUIVALENCE_FILE} in the store root)" if st.is_current(s, m) else f"{cv} (stale)"] += 1
         base = st.base(sp[0]) if sp else Path()
         rel = os.path.relpath(base, repo_root()) if sp else ""
         rows.append({"label": label, "scenario": sc, "profile": rp, "runs": len({st.path(s) for s in sp}),

@@ -1,0 +1,63 @@
+"""``reprolib runs revalidate``: stale runs are accepted only when a recomputed sample matches byte for byte."""
+import json
+
+import pytest
+
+from reprolib.cli import main
+from reprolib.experiments import RunSpec, RunStore
+from reprolib.experiments.execute import execute
+from reprolib.experiments.revalidate import revalidate
+from reprolib.experiments.store import EQUIVALENCE_FILE, equivalent, spec_code_version
+
+
+def _set_meta(store, spec, **changes):
+    path = store.path(spec) / "run.json"
+    meta = json.loads(path.read_text())
+    for k, v in changes.items():
+        if k == "files":
+            meta["files"].update(v)
+        else:
+            meta[k] = v
+    path.write_text(json.dumps(meta))
+
+
+def test_a_matching_sample_is_accepted_per_method_and_profile_and_a_mismatch_is_not(tmp_path, capsys):
+    store = RunStore(tmp_path)
+    s0, s1 = (RunSpec.make("sca", s, profile="smoke") for s in (0, 1))   # the cheapest real runs
+    for s in (s0, s1):
+        assert execute(s.to_dict(), str(tmp_path))["status"] == "computed"
+    cur = spec_code_version(s0)
+    # s0 as if computed by code "a..." (same records); s1 by code "b...", with a record that differs
+    _set_meta(store, s0, code_version="a" * 16)
+    _set_meta(store, s1, code_version="b" * 16, files={"evaluations.csv.gz": "0" * 64})
+    assert store.state(s0) == store.state(s1) == "stale"
+
+    rc = main(["runs", "revalidate", "--profile", "smoke", "--scenario", "paper", "--only", "tab:sota",
+               "--store", str(tmp_path), "--jobs", "2", "--no-progress"])
+    out = capsys.readouterr().out
+    assert rc == 1, out
+    assert f"smoke/sca: 1 stale runs of code {'a' * 16}; 1 recomputed at {cur}: every record file identical" in out
+    assert f"code {'b' * 16}" in out and "DIFFERENT" in out and "evaluations.csv.gz" in out
+
+    entries = json.loads((tmp_path / EQUIVALENCE_FILE).read_text())["entries"]
+    assert [(e["profile"], e["method"], e["old"], e["new"], e["runs"]) for e in entries] == \
+        [("smoke", "sca", "a" * 16, cur, 1)]
+    assert entries[0]["sample"][0]["hash"] == store.path(s0).name
+    assert store.state(s0) == "done" and store.state(s1) == "stale"
+    # scoped: another method, or another profile, of the same old code is not accepted
+    assert not store.is_current(RunSpec.make("dppo", 0, profile="smoke"), {"code_version": "a" * 16})
+    assert equivalent(tmp_path, "quick", "sca", "a" * 16, cur) is None
+    # the scratch store is gone and status counts the accepted run
+    assert not [p for p in (tmp_path / ".work").glob("revalidate-*")]
+    assert main(["runs", "status", "--profile", "smoke", "--scenario", "paper", "--only", "tab:sota",
+                 "--store", str(tmp_path), "--json"]) == 0
+    st = json.loads(capsys.readouterr().out)["tab:sota"]
+    assert (st["done"], st["stale"], st["revalidated"]) == (1, 1, 1)
+
+
+def test_nothing_stale_means_nothing_recomputed_and_bad_arguments_name_the_field(tmp_path):
+    spec = RunSpec.make("sca", 0, profile="smoke")
+    assert revalidate([spec], RunStore(tmp_path)) == []   # missing, not stale
+    assert not (tmp_path / EQUIVALENCE_FILE).exists()
+    with pytest.raises(Exception, match="sample"):
+        revalidate([spec], RunStore(tmp_path), sample=0)
