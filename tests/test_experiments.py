@@ -232,6 +232,20 @@ def test_cli_status_json_and_plan(tmp_path, capsys):
     assert "distinct runs to compute" in out and done.name() not in out.split("\n", 1)[1]
 
 
+def test_cli_status_says_how_far_an_interrupted_run_got(tmp_path, capsys):
+    store = RunStore(tmp_path)
+    a, b = specs("fig:traj", "smoke", "paper")[:2]
+    store.work(a).mkdir(parents=True)
+    (store.work(a) / "episodes.csv").write_text("episode,iteration,return\n0,0,1.5\n1,1,2.5\n")
+    store.work(b).mkdir(parents=True)  # interrupted before its first checkpoint
+    assert main(["runs", "status", "--profile", "smoke", "--scenario", "paper", "--only", "fig:traj",
+                 "--store", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    total = get_profile("smoke").episodes
+    assert f"partial: {a.name()} - 2 of {total} episodes at its last checkpoint" in out
+    assert f"partial: {b.name()} - no checkpoint yet" in out
+
+
 def test_measured_rates_count_the_held_out_evaluation_and_give_stale_runs_the_current_one(tmp_path, monkeypatch):
     from reprolib.experiments.command import measured_rates
 

@@ -9,7 +9,7 @@ from ..profiles import PROFILE_NAMES
 from .execute import estimate_seconds, run_specs
 from .grid import LABELS, SCENARIOS, make_grid
 from ..validation import ConfigError
-from .store import RunStore, code_kind, plan_hash, run_hash, shares_plan
+from .store import RunStore, code_kind, plan_hash, resolved_profile, run_hash, shares_plan
 
 __all__ = ["add_parser", "main", "status", "measured_rates", "solver_seconds", "plan_estimates"]
 
@@ -60,6 +60,18 @@ def _revalidated(spec, store: RunStore) -> bool:
     from .store import spec_code_version
 
     return store.meta(spec)["code_version"] != spec_code_version(spec)
+
+
+def _checkpointed_episodes(store: RunStore, spec) -> int | None:
+    """Training episodes an unfinished run has behind its last checkpoint (its work directory's ``episodes.csv``)."""
+    path = store.work(spec) / "episodes.csv"
+    try:
+        lines = path.read_text().splitlines()
+    except FileNotFoundError:
+        return None
+    if len(lines) < 2 or not lines[0].startswith("episode,"):
+        return None
+    return int(lines[-1].split(",", 1)[0]) + 1
 
 
 def measured_rates(labels: dict, store: RunStore, evaluation: dict | None = None) -> dict:
@@ -221,6 +233,12 @@ def main(args) -> int:
                   + f"{sum(distinct.values()):>12}")
             plans = {plan_hash(s): store.plan_path(s).is_dir() for s in _distinct(labels)
                      if shares_plan(s) and store.state(s) != "unavailable"}
+            for s in _distinct(labels):
+                state = store.state(s)
+                if state in ("running", "partial"):
+                    done = _checkpointed_episodes(store, s)
+                    print(f"{state}: {s.name()} - " + (f"{done} of {resolved_profile(s).episodes} episodes at its last "
+                          "checkpoint" if done is not None else "no checkpoint yet"))
             rv = sum(store.state(s) == "done" and _revalidated(s, store) for s in _distinct(labels))
             if rv:
                 print(f"{rv} of the done runs were computed by earlier code and accepted by `reprolib runs revalidate` "
