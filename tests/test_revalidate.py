@@ -31,6 +31,12 @@ def test_a_matching_sample_is_accepted_per_method_and_profile_and_a_mismatch_is_
     _set_meta(store, s0, code_version="a" * 16)
     _set_meta(store, s1, code_version="b" * 16, files={"evaluations.csv.gz": "0" * 64})
     assert store.state(s0) == store.state(s1) == "stale"
+    args = ["runs", "revalidate", "--profile", "smoke", "--scenario", "paper", "--only", "tab:sota", "--store",
+            str(tmp_path)]
+    assert main([*args, "--dry-run"]) == 0   # lists both groups, computes and writes nothing
+    out = capsys.readouterr().out
+    assert f"1 stale runs of code {'a' * 16}; would recompute {s0.name()} at {cur}" in out and "b" * 16 in out
+    assert not (tmp_path / EQUIVALENCE_FILE).exists() and store.state(s0) == "stale"
 
     rc = main(["runs", "revalidate", "--profile", "smoke", "--scenario", "paper", "--only", "tab:sota",
                "--store", str(tmp_path), "--jobs", "2", "--no-progress"])

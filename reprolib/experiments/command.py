@@ -37,6 +37,7 @@ def add_parser(sub) -> None:
                         "for every learned method without a finished run in the store; cached per code version")
     p.add_argument("--sample", type=int, default=1, help="revalidate: runs recomputed per method and code version")
     p.add_argument("--seed", type=int, default=0, help="revalidate: seed of the sample's choice")
+    p.add_argument("--dry-run", action="store_true", help="revalidate: only list the stale groups and the sample")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=main)
 
@@ -302,16 +303,19 @@ def _revalidate(args, labels: dict, store: RunStore) -> int:
     from .revalidate import revalidate
 
     report = revalidate(_distinct(labels), store, sample=args.sample, seed=args.seed, jobs=args.jobs,
-                        scheduler=args.scheduler, progress=not args.no_progress)
+                        scheduler=args.scheduler, progress=not args.no_progress, dry_run=args.dry_run)
     if not report:
         print("no stale runs: nothing to revalidate")
         return 0
     for r in report:
         head = (f"{r['profile']}/{r['method']}: {r['runs']} stale runs of code {r['old']}; "
                 f"{len(r['sample'])} recomputed at {r['new']}")
-        if r["identical"]:
+        if r["identical"] is None:
+            print(f"{r['profile']}/{r['method']}: {r['runs']} stale runs of code {r['old']}; would recompute "
+                  f"{', '.join(r['sample'])} at {r['new']}")
+        elif r["identical"]:
             print(f"{head}: every record file identical, accepted ({', '.join(r['sample'])})")
         else:
             print(f"{head}: DIFFERENT, the runs stay stale - "
                   + "; ".join(f"{k}: {', '.join(v)}" for k, v in r["differing"].items()))
-    return 0 if all(r["identical"] for r in report) else 1
+    return 0 if all(r["identical"] is not False for r in report) else 1

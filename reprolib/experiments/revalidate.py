@@ -52,7 +52,7 @@ def stale_groups(specs, store: RunStore) -> dict[tuple[str, str, str, str], list
 
 
 def revalidate(specs, store: RunStore, sample: int = 1, seed: int = 0, jobs: int = 1, scheduler=None,
-               progress: bool = False) -> list[dict]:
+               progress: bool = False, dry_run: bool = False) -> list[dict]:
     """Recompute a sample of the stale runs of ``specs`` and accept the methods whose records match.
 
     Parameters
@@ -66,6 +66,8 @@ def revalidate(specs, store: RunStore, sample: int = 1, seed: int = 0, jobs: int
         Seeds the choice of the sample (``numpy.random.default_rng``).
     jobs, scheduler, progress
         As for :func:`reprolib.experiments.execute.run_specs`.
+    dry_run : bool
+        Only choose the sample: nothing is computed or written (``identical`` and ``entry`` are None).
 
     Returns
     -------
@@ -87,6 +89,10 @@ def revalidate(specs, store: RunStore, sample: int = 1, seed: int = 0, jobs: int
         chosen[key] = [runs[i] for i in idx]
     if not chosen:
         return []
+    if dry_run:
+        return [{"profile": k[1], "method": k[2], "old": k[3], "new": spec_code_version(v[0]), "runs": len(groups[k]),
+                 "sample": [s.name() for s in v], "identical": None, "differing": {}, "entry": None}
+                for k, v in chosen.items()]
     bases = {Path(k[0]) for k in chosen}
     if len(bases) != 1:
         raise ConfigError(f"the stale runs lie in {len(bases)} store roots ({sorted(map(str, bases))}); "
