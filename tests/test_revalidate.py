@@ -6,7 +6,7 @@ import pytest
 from reprolib.cli import main
 from reprolib.experiments import RunSpec, RunStore
 from reprolib.experiments.execute import execute
-from reprolib.experiments.revalidate import revalidate
+from reprolib.experiments.revalidate import compare, revalidate
 from reprolib.experiments.store import EQUIVALENCE_FILE, equivalent, spec_code_version
 
 
@@ -67,3 +67,16 @@ def test_nothing_stale_means_nothing_recomputed_and_bad_arguments_name_the_field
     assert not (tmp_path / EQUIVALENCE_FILE).exists()
     with pytest.raises(Exception, match="sample"):
         revalidate([spec], RunStore(tmp_path), sample=0)
+
+
+def test_compare_names_the_differing_files_and_refuses_a_recomputation_by_other_code():
+    files = {"episodes.csv.gz": "1" * 64, "slots.csv.gz": "2" * 64}
+    stored = {"code_version": "a" * 16, "files": files}
+    assert compare(stored, {"code_version": "c" * 16, "files": dict(files)}, "c" * 16) == []
+    assert compare(stored, {"code_version": "c" * 16, "files": {**files, "slots.csv.gz": "3" * 64}},
+                   "c" * 16) == ["slots.csv.gz"]
+    assert compare(stored, {"code_version": "c" * 16, "files": {"episodes.csv.gz": "1" * 64}},
+                   "c" * 16) == ["slots.csv.gz"]   # a file missing on one side differs
+    # identical files from a worker that ran other code prove nothing
+    assert compare(stored, {"code_version": "a" * 16, "files": dict(files)}, "c" * 16) == \
+        [f"recomputed by code {'a' * 16}, not {'c' * 16}"]

@@ -35,7 +35,7 @@ from ..validation import ConfigError, check_int
 from .grid import RunSpec
 from .store import EQUIVALENCE_FILE, RunStore, equivalences, run_hash, spec_code_version
 
-__all__ = ["revalidate", "stale_groups"]
+__all__ = ["revalidate", "stale_groups", "compare"]
 
 
 def stale_groups(specs, store: RunStore) -> dict[tuple[str, str, str, str], list]:
@@ -115,8 +115,7 @@ def revalidate(specs, store: RunStore, sample: int = 1, seed: int = 0, jobs: int
                 if got is None:
                     differing[s.name()] = [f"failed: {errors.get(run_hash(s), 'not computed')}"]
                     continue
-                want = store.meta(s)["files"]
-                bad = sorted(f for f in set(want) | set(got["files"]) if want.get(f) != got["files"].get(f))
+                bad = compare(store.meta(s), got, new)
                 if bad:
                     differing[s.name()] = bad
             entry = None
@@ -133,6 +132,16 @@ def revalidate(specs, store: RunStore, sample: int = 1, seed: int = 0, jobs: int
         return report
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
+
+
+def compare(stored: dict, fresh: dict, new: str) -> list[str]:
+    """What differs between a stored run and its recomputation (both ``run.json``): the record files whose
+    SHA-256 differ, or why the recomputation does not count (made by code other than ``new``, e.g. a worker
+    that imported another checkout). Empty: identical."""
+    if fresh["code_version"] != new:
+        return [f"recomputed by code {fresh['code_version']}, not {new}"]
+    want, got = stored["files"], fresh["files"]
+    return sorted(f for f in set(want) | set(got) if want.get(f) != got.get(f))
 
 
 def _add_entry(root: Path, entry: dict) -> None:
