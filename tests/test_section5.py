@@ -249,3 +249,14 @@ def test_finished_runs_reports_the_final_policy_of_each_done_run(tmp_path):
     assert (r["mode"], r["sampled"], r["random"], r["straight_line"]) == (20.0, 30.0, 6.0, 8.0)  # final policy only
     assert r.train_seconds == 12.5
     assert "dppo | paper | 0 |" in "\n".join(report._finished_section("paper", store))
+
+
+def test_report_row_of_a_label_without_a_complete_set_counts_the_done_runs(tmp_path):
+    from reprolib.paper.report import runs_summary
+
+    store = RunStore(tmp_path)
+    vt = pd.DataFrame({"source": ["tab:ablation"], "scenario": ["paper"], "results_profile": [""]})
+    rows, versions = runs_summary(vt, store, profile="smoke")
+    n = len(specs("tab:ablation", "smoke", "paper"))
+    assert rows.iloc[0]["profile"] == "none complete" and rows.iloc[0]["runs"] == 0 and versions == {}
+    assert rows.iloc[0]["progress"] == f"smoke 0 of {n} done"
