@@ -8,10 +8,12 @@ SHA-256 of each table) with the stored run. When all sampled runs of a method ma
 entry to the store root's :data:`~reprolib.experiments.store.EQUIVALENCE_FILE`::
 
     {"profile": "quick", "method": "dppo", "old": <code version of the runs>, "new": <current code version>,
-     "sample": [{"name": ..., "hash": ..., "files": {...}}], "runs": <stale runs it covers>, "created": ...,
-     "git": ...}
+     "sample": [{"name": ..., "hash": ..., "files": {...}}], "runs": <stale runs of the group in the selection>,
+     "created": ..., "git": ...}
 
-and :meth:`RunStore.is_current` then counts that method's runs of ``old`` as done under ``new``. A mismatch
+and :meth:`RunStore.is_current` then counts *every* run of that method and profile made by ``old`` as done
+under ``new`` (also runs of labels outside the selection, e.g. the sweep variants of ``ours-mb``; ``--sample``
+raises the coverage). A mismatch
 writes nothing: those runs stay stale and must be recomputed.
 
 This is evidence, not proof. A sampled run exercises the code paths its own configuration and seed reach; a
