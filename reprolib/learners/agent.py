@@ -71,6 +71,7 @@ class RunningMoments(nn.Module):
         self.register_buffer("var", torch.ones(groups, 1, dim, dtype=torch.float64))
         self.register_buffer("count", torch.zeros((), dtype=torch.float64))
         self.clip = clip
+        self._cached = None  # (buffers and their versions, float32 mean, float32 std): see moments32
 
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
@@ -89,10 +90,20 @@ class RunningMoments(nn.Module):
     def std(self) -> torch.Tensor:
         return torch.sqrt(self.var + 1e-8).to(torch.float32)
 
+    def moments32(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(mean, std)`` in float32, recomputed only when a buffer changed (in place or replaced): the
+        same values as converting them at every call, without two conversions and a sqrt per forward pass."""
+        key = tuple((t, t._version) for t in (self.mean, self.var))
+        c = self._cached
+        if c is None or any(a is not b or va != vb for (a, va), (b, vb) in zip(c[0], key)):
+            c = self._cached = (key, self.mean.to(torch.float32), self.std())
+        return c[1], c[2]
+
     def normalise(self, x: torch.Tensor) -> torch.Tensor:
         if self.count.item() == 0:
             return x
-        return torch.clamp((x - self.mean.to(torch.float32)) / self.std(), -self.clip, self.clip)
+        mean, std = self.moments32()
+        return torch.clamp((x - mean) / std, -self.clip, self.clip)
 
 
 class ActorCritic(nn.Module):

@@ -89,7 +89,9 @@ class LocalModel(nn.Module):
     def predict(self, x, a) -> tuple[torch.Tensor, torch.Tensor]:
         """Predicted next state and reward(s) in raw units (``[G, n, x_dim]``, ``[G, n, n_reward]``)."""
         ps, pr = self._net(x, a)
-        d = ps * self.tgt_rms.std() + self.tgt_rms.mean.to(torch.float32)
+        t_mean, t_std = self.tgt_rms.moments32()
+        r_mean, r_std = self.rew_rms.moments32()
+        d = ps * t_std + t_mean
         x_next = x + d if self.cfg.residual else d
-        r = pr * self.rew_rms.std() + self.rew_rms.mean.to(torch.float32)
+        r = pr * r_std + r_mean
         return x_next, r

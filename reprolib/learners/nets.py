@@ -227,6 +227,6 @@ def clip_grad_norm_per_group_(params: list[nn.Parameter], max_norm: float) -> to
     sq = torch.stack([(f * f).sum(1) for f in flat]).sum(0)  # f * f: the bits of pow(2), faster on CPU
     norm = sq.sqrt()
     coef = torch.clamp(max_norm / (norm + 1e-6), max=1.0)
-    for g in grads:
-        g.mul_(coef.view(-1, *([1] * (g.dim() - 1))))
+    if bool((coef < 1.0).any()):  # multiplying by 1.0 changes no bit: skip it when no group is clipped
+        torch._foreach_mul_(grads, [coef.view(-1, *([1] * (g.dim() - 1))) for g in grads])
     return norm

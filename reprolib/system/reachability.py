@@ -26,6 +26,7 @@ _GRID = float(2 ** _GRID_BITS)
 _TOL_REL = 1e-13                     # tolerance growth per slot, relative to the scene size
 _LAMBDA_ITERS = 5                    # bisection steps of the per-axis clip (1/32 resolution)
 _EXACT_SLOTS = 10                    # the per-axis clip also tries the exact test this close to the end
+_TABLE_STATES = 32                   # the per-axis clip tests all its bisection points at once up to this many states
 
 
 def _advance(q, v, a, dt):
@@ -239,6 +240,19 @@ class _Geo:
                             self.dt, self.zero, tol_x, tol_v)
 
 
+_GEO_CACHE: dict = {}
+
+
+def _geo(scn: Scenario) -> _Geo:
+    """The guard's constants of ``scn``, built once per scenario object (the guard runs every slot)."""
+    hit = _GEO_CACHE.get(id(scn))
+    if hit is None or hit[0] is not scn:
+        if len(_GEO_CACHE) > 64:
+            _GEO_CACHE.clear()
+        hit = _GEO_CACHE[id(scn)] = (scn, _Geo(scn))
+    return hit[1]
+
+
 def _quad_root(qa, qb, qc):
     """Smallest ``s > 0`` from which ``qa s^2 + qb s + qc >= 0`` (``qc <= 0``; any sign of ``qa``); inf if none.
 
@@ -409,11 +423,11 @@ def _exact_budget(g: _Geo, q, v, m, tol_x, tol_v, lo, hi, cap: float):
     return np.where(top, ihi / _GRID, np.inf)
 
 
-def _split_test(g: _Geo, q, v, m, tol_x, tol_v, exact: bool):
-    """Split-plan membership [P] and a witness budget [3, P] (grid values, ``sum s^2 <= 1``).
+def _split_cheap(g: _Geo, q, v, m, tol_x, tol_v):
+    """The cheap half of :func:`_split_test`: ``(ok [P], witness [3, P], hi [3, P])``.
 
-    Cheap test: the sufficient closed-form budgets rounded up to the grid, verified by the exact test.
-    With ``exact``, states that fail it get the smallest grid budgets by bracketed bisection.
+    Every state's result depends on its own column only, so the cheap tests of different sets of states
+    can run as one call on their concatenation (what :func:`guard` does) with the same bits.
     """
     _, hi = _budget_bounds(g, q, v, m, tol_x, tol_v, lower=False)
     wit = _ceil_grid(hi)
@@ -421,6 +435,20 @@ def _split_test(g: _Geo, q, v, m, tol_x, tol_v, exact: bool):
     idx = np.flatnonzero(ok)
     if idx.size:
         ok[idx] = np.all(g.feasible(q[:, idx], v[:, idx], m[idx], wit[:, idx], tol_x[idx], tol_v[idx]), axis=0)
+    return ok, wit, hi
+
+
+def _split_test(g: _Geo, q, v, m, tol_x, tol_v, exact: bool, cheap=None):
+    """Split-plan membership [P] and a witness budget [3, P] (grid values, ``sum s^2 <= 1``).
+
+    Cheap test: the sufficient closed-form budgets rounded up to the grid, verified by the exact test
+    (:func:`_split_cheap`; ``cheap``: its result for these states, computed before).
+    With ``exact``, states that fail it get the smallest grid budgets by bracketed bisection.
+    """
+    if cheap is None:
+        ok, wit, hi = _split_cheap(g, q, v, m, tol_x, tol_v)
+    else:
+        ok, wit, hi = (c.copy() for c in cheap)
     rest = np.flatnonzero(~ok)
     if exact and rest.size:
         sub = (q[:, rest], v[:, rest], m[rest], tol_x[rest], tol_v[rest])
@@ -463,15 +491,16 @@ def _brake_test(g: _Geo, q, v, m, tol_x, tol_v, exact: bool):
     return ok
 
 
-def _member(g: _Geo, q, v, n, exact: bool):
+def _member(g: _Geo, q, v, n, exact: bool, cheap=None):
     """Recoverable-set membership of states [3, P] at slot(s) ``n`` [P]: (member, split member, witness).
 
     ``exact = False`` uses the closed-form shortcuts only (a subset of the set: enough to accept a
-    proposal); ``exact = True`` decides membership exactly (up to the budget grid).
+    proposal); ``exact = True`` decides membership exactly (up to the budget grid). ``cheap``: the
+    states' :func:`_split_cheap` result, if computed before.
     """
     m = (g.N - n).astype(float)
     tol_x, tol_v = g.tol(n)
-    split, wit = _split_test(g, q, v, m, tol_x, tol_v, exact)
+    split, wit = _split_test(g, q, v, m, tol_x, tol_v, exact, cheap)
     member = split.copy()
     rest = np.flatnonzero(~split)
     if rest.size:
@@ -521,12 +550,17 @@ def guard(scn: Scenario, q, v, a, n):
     recoverable : numpy.ndarray of bool, shape [P]
         Whether the current state was recoverable (False: ``a_out`` is a best effort).
     """
-    g = _Geo(scn)
+    g = _geo(scn)
     with np.errstate(all="ignore"):
         a_c = _clip_ball(a, g.amax)
         ac = np.ascontiguousarray(a_c.T)
         q1, v1 = _advance(q, v, ac, g.dt)
-        ok, _, _ = _member(g, q1, v1, n + 1, exact=False)
+        # the cheap split tests of the next states and (for a repair) of the current states in one call
+        P = len(n)
+        nn = np.concatenate((n + 1, n))
+        both = _split_cheap(g, np.concatenate((q1, q), axis=1), np.concatenate((v1, v), axis=1),
+                            (g.N - nn).astype(float), *g.tol(nn))
+        ok, _, _ = _member(g, q1, v1, n + 1, exact=False, cheap=tuple(c[..., :P] for c in both))
         last = np.flatnonzero(~ok & (n + 1 >= g.N - 1))          # no closed-form shortcut there
         if last.size:
             ok[last], _, _ = _member(g, q1[:, last], v1[:, last], n[last] + 1, exact=True)
@@ -534,7 +568,8 @@ def guard(scn: Scenario, q, v, a, n):
         recov = np.ones(len(n), dtype=bool)
         bad = np.flatnonzero(~ok)
         if bad.size:
-            out[:, bad], recov[bad] = _repair(g, q[:, bad], v[:, bad], ac[:, bad], n[bad])
+            out[:, bad], recov[bad] = _repair(g, q[:, bad], v[:, bad], ac[:, bad], n[bad],
+                                              cheap=tuple(c[..., P:][..., bad] for c in both))
     return out.T, a_c, recov
 
 
@@ -558,9 +593,10 @@ def recoverable(scn: Scenario, q, v, n):
     return member
 
 
-def _repair(g: _Geo, q, v, a_c, n):
-    """Replacement actions [3, P] for proposals whose next state failed the test, and recoverability [P]."""
-    member, split, wit = _member(g, q, v, n, exact=True)
+def _repair(g: _Geo, q, v, a_c, n, cheap=None):
+    """Replacement actions [3, P] for proposals whose next state failed the test, and recoverability [P]
+    (``cheap``: the current states' :func:`_split_cheap` result, if computed before)."""
+    member, split, wit = _member(g, q, v, n, exact=True, cheap=cheap)
     out = np.empty_like(a_c)
     m = (g.N - n).astype(float)
     tol_x, tol_v = g.tol(n + 1)
@@ -598,27 +634,57 @@ def _axis_clip(g: _Geo, q, v, a_c, m, s, tol_x, tol_v):
     t = np.clip(a_c, -acc, acc)
     m1 = m - 1.0
 
-    def ok(x):
-        q1, v1 = _advance(q, v, x, g.dt)
-        good = _sufficient_at(g, q1, v1, m1, s, tol_x, tol_v)
+    def ok(x, repeat=1):
+        """Per-axis feasibility of the candidate actions ``x`` [3, repeat * P] (``repeat`` blocks of the P states)."""
+        qr, vr, m1r, sr, accr, velr, txr, tvr = (
+            (q, v, m1, s, acc, vel, tol_x, tol_v) if repeat == 1 else
+            (np.tile(z, repeat) for z in (q, v, m1, s, acc, vel, tol_x, tol_v)))
+        q1, v1 = _advance(qr, vr, x, g.dt)
+        good = _sufficient_at(g, q1, v1, m1r, sr, txr, tvr)
         # the exact test where the bound fails, in the last slots (where the bound's margin matters)
-        c = np.flatnonzero(~good.all(axis=0) & (m1 <= _EXACT_SLOTS))
+        c = np.flatnonzero(~good.all(axis=0) & (m1r <= _EXACT_SLOTS))
         if c.size:
             q1, v1 = q1[:, c], v1[:, c]
-            good[:, c] |= axis_feasible(g.qf - q1, v1, m1[c], g.hi - q1, q1 - g.lo, acc[:, c], vel[:, c], g.dt,
-                                       g.zero, tol_x[c], tol_v[c])
+            good[:, c] |= axis_feasible(g.qf - q1, v1, m1r[c], g.hi - q1, q1 - g.lo, accr[:, c], velr[:, c], g.dt,
+                                       g.zero, txr[c], tvr[c])
         return good
 
     full = ok(t)
-    lo = np.zeros_like(t)
-    hi = np.ones_like(t)
-    for _ in range(_LAMBDA_ITERS):
-        mid = 0.5 * (lo + hi)
-        good = ok(b + mid * (t - b))
-        lo = np.where(good, mid, lo)
-        hi = np.where(good, hi, mid)
+    if q.shape[1] <= _TABLE_STATES:
+        lo = _bisect_table(ok, b, t, q.shape[1])
+    else:
+        lo = np.zeros_like(t)
+        hi = np.ones_like(t)
+        for _ in range(_LAMBDA_ITERS):
+            mid = 0.5 * (lo + hi)
+            good = ok(b + mid * (t - b))
+            lo = np.where(good, mid, lo)
+            hi = np.where(good, hi, mid)
     lam = np.where(full, 1.0, lo)
     return b + lam * (t - b)
+
+
+def _bisect_table(ok, b, t, p: int):
+    """The per-axis bisection of :func:`_axis_clip` with every midpoint it can visit tested in one call.
+
+    The bisection's midpoints are the dyadic fractions ``k / 2**_LAMBDA_ITERS`` (exact in floating point), so
+    testing all of them at once (``ok`` is column-wise: each state's test reads only its own column) and then
+    replaying the bisection on the table gives the same ``lo`` bit for bit, with one call instead of
+    ``_LAMBDA_ITERS``: the guard of one environment copy is dominated by per-call overhead.
+    """
+    k = 2 ** _LAMBDA_ITERS
+    mids = np.arange(1, k) / k                                                    # [k - 1]
+    cand = b[:, None, :] + mids[None, :, None] * (t - b)[:, None, :]               # [3, k - 1, P]
+    table = ok(cand.reshape(3, -1), repeat=k - 1).reshape(3, k - 1, p)
+    lo = np.zeros(t.shape, dtype=np.int64)
+    hi = np.full(t.shape, k, dtype=np.int64)
+    axis, col = np.indices(t.shape)
+    for _ in range(_LAMBDA_ITERS):
+        mid = (lo + hi) // 2
+        good = table[axis, mid - 1, col]
+        lo = np.where(good, mid, lo)
+        hi = np.where(good, hi, mid)
+    return lo / k
 
 
 def _blend(g: _Geo, q, v, base, a_c, n):
