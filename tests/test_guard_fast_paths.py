@@ -83,3 +83,23 @@ def test_guard_fast_paths_on_arbitrary_states(states, monkeypatch):
         for x, y in zip(outs[0], other):
             assert x.dtype == y.dtype and np.array_equal(x, y)
     assert best and not outs[0][2].all()  # the unrecoverable branch ran
+
+
+def test_batch_stream_normals_are_fresh_copies_of_each_copys_sequence():
+    """The read-ahead normals (always copied out, no overlap test) are generator b's sequence in order, in the
+    environment's draw shapes (as ``sample_channels`` asks for them), each in its own memory (callers such as
+    ``_rician_draw`` write into their draws)."""
+    from reprolib.env.streams import BatchStreams, copy_seed_sequences
+
+    batch = 4
+    s = BatchStreams(copy_seed_sequences(5, batch))
+    shapes = [(batch, 10, 10, 4, 2), (batch, 10, 4, 2), (batch, 64, 2), (batch, 10, 4, 2), (batch, 64, 2)] * 9
+    draws = []
+    for sh in shapes:
+        d = s.standard_normal(sh)
+        assert d.shape == sh and d.flags.c_contiguous and not np.shares_memory(d, s._buf)
+        draws.append(d.copy())
+    for b in range(batch):
+        g = np.random.default_rng(np.random.SeedSequence(5, spawn_key=(b,)))
+        plain = np.concatenate([g.standard_normal(sh[1:]).ravel() for sh in shapes])
+        assert np.array_equal(np.concatenate([d[b].ravel() for d in draws]), plain)

@@ -118,9 +118,11 @@ class BatchStreams:
             for b, g in enumerate(self.generators):
                 g.standard_normal(out=self._buf[b, left:])
             self._pos, self._end = 0, self._buf.shape[1]
-        out = self._buf[:, self._pos:self._pos + need].reshape(size)  # copies: rows are not adjacent
+        # always a fresh contiguous copy (np.array copies; reshape of that is a view of the copy); an
+        # np.shares_memory test instead costs more than the draws themselves (an exact overlap problem)
+        out = np.array(self._buf[:, self._pos:self._pos + need]).reshape(size)
         self._pos += need
-        return out.copy() if np.shares_memory(out, self._buf) else out
+        return out
 
     def standard_normal(self, size=None, dtype=np.float64):
         """``Generator.standard_normal`` with the leading axis split over the copies."""
