@@ -103,3 +103,36 @@ def test_batch_stream_normals_are_fresh_copies_of_each_copys_sequence():
         g = np.random.default_rng(np.random.SeedSequence(5, spawn_key=(b,)))
         plain = np.concatenate([g.standard_normal(sh[1:]).ravel() for sh in shapes])
         assert np.array_equal(np.concatenate([d[b].ravel() for d in draws]), plain)
+
+
+def test_paired_calls_equal_two_calls_bit_for_bit():
+    """``_paired`` (one call on both argument sets side by side) against the two plain calls it replaces in
+    the guard, on states with zeros, negative and huge values and mixed shapes ([3, P] with [P])."""
+    scn = Scenario.paper()
+    g = R._Geo(scn)
+    rng = np.random.default_rng(7)
+    P = 37
+    v = rng.uniform(-1.5, 1.5, (3, P)) * scn.v_max
+    v[:, :4] = 0.0
+    d = rng.uniform(-2.0, 2.0, (3, P)) * 200.0
+    m = rng.integers(0, scn.num_slots + 1, P).astype(float)
+    m[:3] = [0.0, 1.0, 2.0]
+    t = m * g.dt
+    s0 = np.minimum(rng.uniform(0.0, 2.0, (3, P)), 1e6)
+    s0[0, :5] = 0.0
+    alpha = rng.uniform(0.0, 1.0, (3, P)) * scn.a_max * g.dt
+    vel = rng.uniform(0.2, 1.0, (3, P)) * scn.v_max
+    with np.errstate(all="ignore"):
+        for kink in (0.0, g.kink):
+            pair = R._paired(R._reach_root_at, (v, d, t, s0), (-v, -d, t, s0), g, kink)
+            plain = (R._reach_root(g, v, d, t, kink, s0), R._reach_root(g, -v, -d, t, kink, s0))
+            assert all(np.array_equal(x, y) for x, y in zip(pair, plain))
+        for zero in (False, True):
+            pair = R._paired(R.max_displacement, (v, m, alpha, vel), (-v, m, alpha, vel), g.dt, zero)
+            plain = (R.max_displacement(v, m, alpha, vel, g.dt, zero), R.max_displacement(-v, m, alpha, vel, g.dt, zero))
+            assert all(np.array_equal(x, y) for x, y in zip(pair, plain))
+        # a scalar shared by both sets stays one scalar; [3, 1] columns are broadcast
+        col = np.array([[0.5], [1.0], [2.0]])
+        pair = R._paired(R.max_displacement, (v, m, col, 3.0), (-v, m, col, 3.0), g.dt, True)
+        plain = (R.max_displacement(v, m, col, 3.0, g.dt, True), R.max_displacement(-v, m, col, 3.0, g.dt, True))
+        assert all(np.array_equal(x, y) for x, y in zip(pair, plain))

@@ -34,6 +34,35 @@ def _advance(q, v, a, dt):
     return q + v * dt + 0.5 * dt * dt * a, v + a * dt
 
 
+def _paired(f, first: tuple, second: tuple, *shared):
+    """``(f(*first, *shared), f(*second, *shared))`` from one call of ``f`` on the two argument sets side by side.
+
+    ``f`` must be elementwise in its array arguments (no reduction, no transcendental function whose
+    vector and scalar loops could round differently: only arithmetic, sqrt, floor/ceil, min/max, where), so
+    every output element sees the same operations on the same values and the bits equal two calls'; one
+    call halves the per-operation overhead, which dominates on the guard's small arrays. Array arguments
+    are broadcast to one shape and joined along the last axis; ``shared`` (scalars) pass through.
+    """
+    shape = np.broadcast_shapes(*(np.shape(x) for x in first + second))
+    if not shape:
+        return f(*first, *shared), f(*second, *shared)
+    k = shape[-1]
+    out = f(*(_join(a, b, shape) for a, b in zip(first, second)), *shared)
+    return out[..., :k], out[..., k:]
+
+
+def _join(a, b, shape):
+    """``a`` and ``b`` (broadcastable to ``shape``) side by side along the last axis, broadcasting only where
+    needed (np.broadcast_to costs more than the guard's arithmetic): the same scalar stays a scalar, and
+    two arrays of one shape ending in the state axis join as they are (numpy broadcasts the result the same)."""
+    if a is b and np.ndim(a) == 0:
+        return a
+    sa = np.shape(a)
+    if sa == np.shape(b) and sa[-1:] == shape[-1:]:
+        return np.concatenate((a, b), axis=-1)
+    return np.concatenate((np.broadcast_to(a, shape), np.broadcast_to(b, shape)), axis=-1)
+
+
 # ============================================================================ 1-D closed forms
 # Per axis: position x, velocity v, per-slot velocity change alpha = acc * dt, speed bound vel, m slots
 # left. Displacements are trapezoid sums dt * (v_0/2 + v_1 + ... + v_{m-1} + v_m/2) of velocity profiles.
@@ -160,8 +189,9 @@ def axis_feasible(delta, v, m, room_up, room_down, acc, vel, dt, zero, tol_x, to
     ok = (speed <= vel + tol_v) & (room_up >= -tol_x) & (room_down >= -tol_x)
     if zero:
         ok &= speed <= m * alpha + tol_v
-    ok &= delta <= max_displacement(v, m, alpha, vel, dt, zero) + tol_x
-    ok &= delta >= -max_displacement(-v, m, alpha, vel, dt, zero) - tol_x
+    d_up, d_dn = _paired(max_displacement, (v, m, alpha, vel), (-v, m, alpha, vel), dt, zero)
+    ok &= delta <= d_up + tol_x
+    ok &= delta >= -d_dn - tol_x
     stop = braking_displacement(speed, m, alpha, dt)
     ok &= stop <= np.where(v >= 0.0, room_up, room_down) + tol_x
     return ok
@@ -199,7 +229,8 @@ def axis_backup(delta, v, m, acc, vel, dt, zero):
         b_up = np.minimum(vel, v + alpha)
         b_dn = np.maximum(-vel, v - alpha)
     b1 = np.where(up, b_up, b_dn)
-    d_b = np.where(up, max_displacement(v, m, alpha, vel, dt, zero), -max_displacement(-v, m, alpha, vel, dt, zero))
+    d_up, d_dn = _paired(max_displacement, (v, m, alpha, vel), (-v, m, alpha, vel), dt, zero)
+    d_b = np.where(up, d_up, -d_dn)
     den = d_a - d_b
     with np.errstate(divide="ignore", invalid="ignore"):
         lam = np.where(np.abs(den) > 0.0, (delta - d_b) / np.where(np.abs(den) > 0.0, den, 1.0), 1.0)
@@ -309,6 +340,11 @@ def _reach_root(g: _Geo, v, d, t, kink, s0):
     return np.where(done, s0, np.minimum(r_u, r_c))
 
 
+def _reach_root_at(v, d, t, s0, g: _Geo, kink):
+    """:func:`_reach_root` with its array arguments first (for :func:`_paired`)."""
+    return _reach_root(g, v, d, t, kink, s0)
+
+
 def _brake_root(g: _Geo, sp, room, t, kink):
     """Smallest budget with which braking from speed ``sp`` (within time ``t``) stays within ``room`` [m].
 
@@ -350,9 +386,9 @@ def _budget_bounds(g: _Geo, q, v, m, tol_x, tol_v, lower: bool = True):
     if g.zero:
         base = np.maximum(base, sp / np.maximum(g.amax * t, 1e-300))
     b0 = np.minimum(base, 1e6)
-    hi = np.maximum(np.maximum(base, _brake_root(g, sp, room - tol_x, t, 0.125)),
-                    np.maximum(_reach_root(g, v, delta + tol_x, t, g.kink, b0),
-                               _reach_root(g, -v, tol_x - delta, t, g.kink, b0)))
+    # toward +delta and toward -delta in one paired call
+    r_up, r_dn = _paired(_reach_root_at, (v, delta + tol_x, t, b0), (-v, tol_x - delta, t, b0), g, g.kink)
+    hi = np.maximum(np.maximum(base, _brake_root(g, sp, room - tol_x, t, 0.125)), np.maximum(r_up, r_dn))
     hi = np.where(inside & (m >= 2.0), hi, np.inf)
     if not lower:
         return None, hi
@@ -361,9 +397,8 @@ def _budget_bounds(g: _Geo, q, v, m, tol_x, tol_v, lower: bool = True):
     if g.zero:
         base = np.maximum(base, sp / np.maximum(g.amax * t, 1e-300))
     b0 = np.minimum(base, 1e6)
-    lo = np.maximum(np.maximum(base, _brake_root(g, sp, room + tol_x, t, 0.0)),
-                    np.maximum(_reach_root(g, v, delta - tol_x, t, 0.0, b0),
-                               _reach_root(g, -v, -delta - tol_x, t, 0.0, b0)))
+    r_up, r_dn = _paired(_reach_root_at, (v, delta - tol_x, t, b0), (-v, -delta - tol_x, t, b0), g, 0.0)
+    lo = np.maximum(np.maximum(base, _brake_root(g, sp, room + tol_x, t, 0.0)), np.maximum(r_up, r_dn))
     lo = np.where(m <= 0.0, np.where(np.abs(delta) <= tol_x, base, np.inf), lo)
     return np.where(inside, lo, np.inf), hi
 
