@@ -596,3 +596,18 @@ def test_network_clip_groups_make_the_actor_update_independent_of_the_value_loss
 def test_clip_groups_is_checked():
     with pytest.raises(ConfigError, match="clip_groups"):
         get_method("dppo", ppo__clip_groups="both")
+
+
+@pytest.mark.parametrize("batch", [1, 3])
+def test_model_fit_takes_its_steps_per_collected_episode(batch):
+    # ModelConfig.steps counts per episode: B whole episodes in one iteration give B * steps fits
+    # (paper/errata/learner-parallel-episodes.toml), and B = 1 keeps the literal per-episode schedule
+    env = lambda: SwarmEnv(num_agents=2, horizon=6)  # noqa: E731
+    lr = Learner(get_method("ours-mb", rollout__warmup_episodes=0, model__steps=4), make_core(env, batch), seed=0,
+                 steps=6, total_iterations=2)
+    assert lr.episodes_per_iteration == batch
+    calls = []
+    step = lr.model_opt.step
+    lr.model_opt.step = lambda *a, **k: (calls.append(1), step(*a, **k))[1]
+    lr.run_iteration()
+    assert len(calls) == 4 * batch

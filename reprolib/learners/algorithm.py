@@ -216,7 +216,12 @@ def _model_io(lr, rows: dict):
 
 
 def fit_model(lr, new_rows: dict) -> dict:
-    """Validation error on the new rows (unseen), statistics update, then ``ModelConfig.steps`` minibatch fits."""
+    """Validation error on the new rows (unseen), statistics update, then the minibatch fits.
+
+    ``ModelConfig.steps`` counts gradient steps per collected episode: an iteration of ``B`` whole episodes
+    (``Profile.num_envs``) takes ``B * steps``, so the fitting budget per episode does not depend on how
+    many episodes are stepped together (paper/errata/learner-parallel-episodes.toml).
+    """
     cfg = lr.cfg.model
     with torch.no_grad():
         val = lr.model.loss(*_model_io(lr, new_rows))[1].mean().item() if lr.model.in_rms.count > 0 \
@@ -225,7 +230,7 @@ def fit_model(lr, new_rows: dict) -> dict:
         keep = m[0] > 0
         lr.model.update_stats(x[:, keep], a[:, keep], xn[:, keep], r[:, keep])
     losses = []
-    for _ in range(cfg.steps):
+    for _ in range(cfg.steps * lr.episodes_per_iteration):
         batch = lr.DE.sample(cfg.batch, lr.gens["model"], ["x", "a", "x_next", "r", "next_valid"],
                              shared=_joint_model(lr))
         total, _, _ = lr.model.loss(*_model_io(lr, batch))

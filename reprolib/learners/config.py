@@ -126,7 +126,8 @@ class ModelConfig:
     batch : int
         Minibatch size B_E (Section V: 32).
     steps : int
-        Gradient steps per training episode (open).
+        Gradient steps per collected episode (open; an iteration of ``num_envs`` whole episodes takes
+        ``num_envs * steps``).
     eta : float
         Weight of the reward head term of Eq. (59) (open, > 0 needed for rollouts).
     lr : float
