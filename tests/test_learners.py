@@ -294,7 +294,7 @@ def test_branched_rollout_structure(horizon):
     slots = torch.tensor([[0.0, 4.0]]).expand(U, 2)  # second anchor: 2 steps left before N = 6
     anchors = {"x": torch.zeros(U, 2, 3), "slot": slots, **ac.initial_state(2)}
     rows = branched_rollout(ac, model, anchors, T=T, branches=branches, gamma=0.9, lam=0.8, generator=g,
-                            horizon=horizon)
+                            horizon=horizon, bootstrap_branch_end=False)
     n_expected = 2 * branches * T if horizon is None else branches * T + branches * 2
     assert rows["x"].shape[:2] == (U, n_expected)
     # states advance by exactly one model step per branch step

@@ -2,10 +2,10 @@
 
 From anchor rows drawn from D^E, each of ``branches`` copies runs ``T`` model steps under the
 *current* policy: ``a_t ~ pi(.|s_t)``, ``(s_{t+1}, r_t) = p_hat(s_t, a_t)``. The anchor supplies the
-real state and the recurrent state stored with it. A branch ends (``d = 1`` in Eq. (56)) after
-its ``T``-th step, or earlier where the real episode would end (fixed horizon ``N``); steps past a
-real episode end are discarded. Advantages and returns are computed per branch with Eqs.
-(56)-(58).
+real state and the recurrent state stored with it. A branch stops after its ``T``-th step, where
+``V(s_T)`` is bootstrapped (``bootstrap_branch_end``; Eq. (56) as written sets ``d = 1`` there), or
+terminates earlier where the real episode would end (fixed horizon ``N``); steps past a real episode end
+are discarded. Advantages and returns are computed per branch with Eqs. (56)-(58).
 """
 from __future__ import annotations
 
