@@ -24,7 +24,11 @@ DATA = Path(__file__).resolve().parent / "data" / "learner_records"
 LEGACY: dict = {"ppo__mixed_minibatches": "all-real-rows",   # paper/errata/learner-mixed-minibatch-steps.toml
                 "net__reward_stats": "after-update",          # paper/errata/learner-reward-statistics.toml
                 "ppo__chunk_len": 1,                          # paper/errata/learner-recurrent-training.toml (default)
-                "ppo__clip_groups": "agent"}                  # paper/errata/learner-gradient-clip-groups.toml
+                "ppo__clip_groups": "agent",                  # paper/errata/learner-gradient-clip-groups.toml
+                "rollout__bootstrap_branch_end": False,       # paper/errata/learner-branch-end.toml
+                # the fixture's code took ModelConfig.steps fits per iteration; now per episode, and
+                # _run's iterations hold 2 episodes: half the smoke profile's 10 gives the same 10 fits
+                "model__steps": 5}                            # paper/errata/learner-parallel-episodes.toml
 
 #: Methods whose records a bug fix changed (no switch restores a bug).
 CHANGED_BY_FIX: dict[str, str] = {

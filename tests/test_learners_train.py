@@ -68,9 +68,11 @@ def test_registry_names_and_descriptions():
 
 def test_methods_differ_only_where_the_paper_says():
     o, omb = METHODS["ours-mf"], METHODS["ours-mb"]
+    twin = {"model_based", "branched_rollouts", "rollout"}  # rollout: bootstrap_branch_end only (erratum)
     for s in ("cppo", "dppo", "ic3net"):
-        assert _diff(METHODS[s], METHODS[f"{s}-mb"]) == {"model_based", "branched_rollouts"}
-    assert _diff(o, omb) == {"model_based", "branched_rollouts"}
+        assert _diff(METHODS[s], METHODS[f"{s}-mb"]) == twin
+        assert _diff(METHODS[s].rollout, METHODS[f"{s}-mb"].rollout) == {"bootstrap_branch_end"}
+    assert _diff(o, omb) == twin
     assert _diff(METHODS["no-br"], omb) == {"branched_rollouts"}
     assert _diff(METHODS["no-lm"], omb) == {"local_behaviours"}
     assert _diff(METHODS["no-kh"], omb) == {"kappa"} and METHODS["no-kh"].kappa == 0
@@ -487,7 +489,7 @@ def test_joint_model_tuples_are_one_environment_step(monkeypatch):
     loss = lr.model.loss
     monkeypatch.setattr(lr.model, "loss", lambda x, a, xn, r, m=None: seen.append((x, r)) or loss(x, a, xn, r, m))
     lr.run_iteration()
-    assert len(seen) == 3  # the minibatch fits (no validation before the first statistics): [1, n, state], [1, n, U]
+    assert len(seen) == 3 * lr.episodes_per_iteration  # the minibatch fits (steps per episode) (no validation before the first statistics): [1, n, state], [1, n, U]
     for x, r in seen:
         t = x[0, :, 0]
         assert len(t.unique()) > 1
@@ -611,3 +613,14 @@ def test_model_fit_takes_its_steps_per_collected_episode(batch):
     lr.model_opt.step = lambda *a, **k: (calls.append(1), step(*a, **k))[1]
     lr.run_iteration()
     assert len(calls) == 4 * batch
+
+
+def test_model_based_methods_bootstrap_branch_ends():
+    # the registered model-based methods bootstrap V at a branch end (erratum learner-branch-end); the
+    # RolloutConfig field keeps the reading as written, so the model-free configurations are unchanged
+    assert RolloutConfig().bootstrap_branch_end is False
+    for name, m in METHODS.items():
+        if m.branched_rollouts:
+            assert m.rollout.bootstrap_branch_end, name
+        elif not m.model_based:
+            assert m.rollout == RolloutConfig(), name

@@ -173,9 +173,9 @@ class RolloutConfig:
     warmup_episodes : int
         Episodes of real data before the first rollout (open).
     bootstrap_branch_end : bool
-        True: bootstrap ``V(s_T)`` at a branch end (chosen by experiment at the paper profile,
-        paper/errata/learner-branch-end.toml). False: a branch end is a termination (d = 1, Eq. (56) as
-        written).
+        False: a branch end is a termination (d = 1, Eq. (56) as written). True: bootstrap ``V(s_T)``,
+        which every registered model-based method uses (chosen by experiment at the paper profile,
+        paper/errata/learner-branch-end.toml; set in :mod:`reprolib.learners.methods`).
     capacity : int
         FIFO capacity of D^M per agent (Section V: 1e5).
     anchor_iterations : int or None
@@ -188,7 +188,7 @@ class RolloutConfig:
     branches: int = 4
     model_fraction: float = 0.5
     warmup_episodes: int = 5
-    bootstrap_branch_end: bool = True
+    bootstrap_branch_end: bool = False
     capacity: int = 100_000
     anchor_iterations: int | None = None
 

@@ -35,8 +35,14 @@ __all__ = ["METHODS", "get_method", "describe", "MethodConfig", "PPOConfig", "Mo
 
 
 def _mb(base: MethodConfig, name: str, description: str) -> MethodConfig:
-    """The model-based twin of a model-free method (Fig. 5 right panel)."""
-    return replace(base, name=name, description=description, model_based=True, branched_rollouts=True)
+    """The model-based twin of a model-free method (Fig. 5 right panel).
+
+    Its branches bootstrap ``V(s_T)`` at their end (paper/errata/learner-branch-end.toml). The setting lives
+    here rather than as the ``RolloutConfig`` default, so that the model-free methods' configurations (and
+    their run hashes) do not change with it.
+    """
+    return replace(base, name=name, description=description, model_based=True, branched_rollouts=True,
+                   rollout=replace(base.rollout, bootstrap_branch_end=True))
 
 
 DPPO = MethodConfig(
