@@ -33,8 +33,13 @@ def _sha(p: Path) -> str:
 
 
 def _child(code: str, *args: str, env: dict | None = None, **kw) -> subprocess.Popen:
-    """A fresh Python process running ``code`` (SIGINT at its default handler, its own session)."""
-    return subprocess.Popen([sys.executable, "-c", textwrap.dedent(code), *args], cwd=ROOT,
+    """A fresh Python process running ``code`` (SIGINT at its default handler, its own session).
+
+    The handler is set explicitly: a process started in the background by a shell without job control
+    (``nohup pytest ... &``) inherits SIGINT as ignored, and Python then keeps it ignored.
+    """
+    code = "import signal; signal.signal(signal.SIGINT, signal.default_int_handler)\n" + textwrap.dedent(code)
+    return subprocess.Popen([sys.executable, "-c", code, *args], cwd=ROOT,
                             env={**os.environ, "MPLBACKEND": "Agg", **(env or {})},
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True, **kw)
