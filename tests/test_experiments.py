@@ -232,6 +232,25 @@ def test_cli_status_json_and_plan(tmp_path, capsys):
     assert "distinct runs to compute" in out and done.name() not in out.split("\n", 1)[1]
 
 
+def test_prune_removes_only_the_runs_no_label_names(tmp_path, capsys):
+    store = RunStore(tmp_path)
+    kept = specs("fig:traj", "smoke", "paper")[0]
+    lost = RunSpec.make("dppo", 7, profile="smoke")  # the smoke grid has seeds 0 and 1 only
+    assert get_profile("smoke").seeds < 7
+    for s in (kept, lost):
+        _publish(store, s)
+    assert main(["runs", "status", "--profile", "smoke", "--store", str(tmp_path)]) == 0
+    assert "1 published runs in the store belong to no run of the grid" in capsys.readouterr().out
+    assert main(["runs", "prune", "--profile", "smoke", "--store", str(tmp_path), "--dry-run"]) == 0
+    assert f"would remove {store.path(lost)}" in capsys.readouterr().out and store.path(lost).is_dir()
+    assert main(["runs", "prune", "--profile", "smoke", "--scenario", "coupled", "--store", str(tmp_path)]) == 0
+    assert store.path(lost).is_dir()  # another preset's directory is not touched
+    assert main(["runs", "prune", "--profile", "smoke", "--store", str(tmp_path)]) == 0
+    assert "1 orphaned runs removed" in capsys.readouterr().out
+    assert not store.path(lost).exists() and store.state(kept) == "done"
+    assert main(["runs", "prune", "--profile", "smoke", "--only", "fig:traj", "--store", str(tmp_path)]) == 2
+
+
 def test_cli_status_says_how_far_an_interrupted_run_got(tmp_path, capsys):
     store = RunStore(tmp_path)
     a, b = specs("fig:traj", "smoke", "paper")[:2]

@@ -19,10 +19,12 @@ STATES = ("done", "stale", "running", "partial", "missing", "unavailable")
 def add_parser(sub) -> None:
     """Add the ``runs`` subcommand to an ``argparse`` subparsers object."""
     p = sub.add_parser("runs", help="the experiment grid of Section V: plan, run, status, revalidate")
-    p.add_argument("action", choices=["plan", "run", "status", "revalidate"],
+    p.add_argument("action", choices=["plan", "run", "status", "revalidate", "prune"],
                    help="revalidate: recompute a sample of the stale runs per method at the current code and, if "
                         "every record file is byte-identical, accept that method's stale runs as current "
-                        "(reprolib/experiments/revalidate.py; evidence, not proof)")
+                        "(reprolib/experiments/revalidate.py; evidence, not proof); prune: remove the published "
+                        "runs of the profile that no run of the grid names any more (a changed spec gives a new "
+                        "hash; --dry-run lists them)")
     p.add_argument("--profile", default="smoke", choices=PROFILE_NAMES, help="profile of the grid")
     p.add_argument("--scenario", action="append", choices=SCENARIOS,
                    help="scenario preset; repeat for several (default: all)")
@@ -37,7 +39,8 @@ def add_parser(sub) -> None:
                         "for every learned method without a finished run in the store; cached per code version")
     p.add_argument("--sample", type=int, default=1, help="revalidate: runs recomputed per method and code version")
     p.add_argument("--seed", type=int, default=0, help="revalidate: seed of the sample's choice")
-    p.add_argument("--dry-run", action="store_true", help="revalidate: only list the stale groups and the sample")
+    p.add_argument("--dry-run", action="store_true",
+                   help="revalidate: only list the stale groups and the sample; prune: only list the orphans")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=main)
 
@@ -54,6 +57,22 @@ def status(labels: dict, store: RunStore) -> dict:
                     "revalidated": sum(v == "done" and _revalidated(s, store) for s, v in zip(specs, states)),
                     "runs": {k: [s.name() for s, v in zip(specs, states) if v == k] for k in STATES if c.get(k)}}
     return out
+
+
+def orphans(profile: str, scenarios: tuple, store: RunStore) -> list:
+    """Published run directories of ``profile`` and ``scenarios`` in ``store`` that no run of the whole grid
+    (every label) names: left behind when a configuration change gave a run a new hash. Sorted paths."""
+    from .store import default_root
+
+    names = set()
+    for s in _distinct(make_grid(profile, scenarios, None)):
+        try:
+            names.add(store.path(s).name)
+        except ConfigError:  # preset not defined: it has no directory
+            pass
+    root = store.root if store.root is not None else default_root(profile)
+    return sorted(p for sc in scenarios if (root / profile / sc).is_dir() for p in (root / profile / sc).iterdir()
+                  if p.is_dir() and (p / "run.json").is_file() and p.name not in names)
 
 
 def _revalidated(spec, store: RunStore) -> bool:
@@ -244,12 +263,18 @@ def main(args) -> int:
             if rv:
                 print(f"{rv} of the done runs were computed by earlier code and accepted by `reprolib runs revalidate` "
                       "(code-equivalence.json in the store root)")
+            lost = orphans(args.profile, tuple(args.scenario or SCENARIOS), store)
+            if lost:
+                print(f"{len(lost)} published runs in the store belong to no run of the grid (their spec changed since; "
+                      f"`reprolib runs prune --profile {args.profile}` removes them)")
             if plans:
                 print(f"solver plans (shared by a solver's runs of all seeds): {sum(plans.values())} of {len(plans)} "
                       "in the store")
         return 0
     if args.action == "revalidate":
         return _revalidate(args, labels, store)
+    if args.action == "prune":
+        return _prune(args, store)
     want = ("missing", "partial", "stale") if args.stale else ("missing", "partial")
     todo = [s for s in _distinct(labels) if store.state(s) in want]
     if args.action == "plan":
@@ -319,3 +344,20 @@ def _revalidate(args, labels: dict, store: RunStore) -> int:
             print(f"{head}: DIFFERENT, the runs stay stale - "
                   + "; ".join(f"{k}: {', '.join(v)}" for k, v in r["differing"].items()))
     return 0 if all(r["identical"] is not False for r in report) else 1
+
+
+def _prune(args, store: RunStore) -> int:
+    import shutil
+
+    if args.only:
+        from ..cli import UsageError
+
+        raise UsageError("--only is invalid with prune: orphans are runs that no label of the grid names")
+    lost = orphans(args.profile, tuple(args.scenario or SCENARIOS), store)
+    for p in lost:
+        meta = json.loads((p / "run.json").read_text())
+        print(f"{'would remove' if args.dry_run else 'removing'} {p} ({meta.get('name', '?')})")
+        if not args.dry_run:
+            shutil.rmtree(p)
+    print(f"{len(lost)} orphaned runs" + (" (dry run: nothing removed)" if args.dry_run else " removed"))
+    return 0
