@@ -80,3 +80,28 @@ def test_compare_names_the_differing_files_and_refuses_a_recomputation_by_other_
     # identical files from a worker that ran other code prove nothing
     assert compare(stored, {"code_version": "a" * 16, "files": dict(files)}, "c" * 16) == \
         [f"recomputed by code {'a' * 16}, not {'c' * 16}"]
+
+
+def test_a_checkpoint_of_accepted_code_is_resumed_and_one_of_other_code_is_not(tmp_path):
+    from reprolib.experiments.execute import _fresh_work
+
+    store = RunStore(tmp_path)
+    spec = RunSpec.make("dppo", 0, profile="smoke")
+    cur = spec_code_version(spec)
+    (tmp_path / EQUIVALENCE_FILE).write_text(json.dumps({"entries": [
+        {"profile": "smoke", "method": "dppo", "old": "a" * 16, "new": cur}]}))
+    for old, kept in (("a" * 16, True), ("b" * 16, False), (cur, True)):
+        work = store.work(spec)
+        work.mkdir(parents=True, exist_ok=True)
+        (work / "code_version").write_text(old)
+        (work / "checkpoint.pt").write_bytes(b"state")
+        _fresh_work(work, cur, store, spec)
+        assert (work / "checkpoint.pt").exists() == kept, old
+        assert (work / "code_version").read_text() == (old if kept else cur)
+    # the acceptance is per method: another method's checkpoint of code "a..." starts afresh
+    other = RunSpec.make("cppo", 0, profile="smoke")
+    store.work(other).mkdir(parents=True)
+    (store.work(other) / "code_version").write_text("a" * 16)
+    (store.work(other) / "checkpoint.pt").write_bytes(b"state")
+    _fresh_work(store.work(other), spec_code_version(other), store, other)
+    assert not (store.work(other) / "checkpoint.pt").exists()

@@ -26,8 +26,8 @@ from typing import Iterable
 
 from .grid import RunSpec
 from ..provenance import atomic_write_text
-from .store import (SLOT_COLUMNS, Busy, PlanBusy, RunStore, code_kind, eval_episodes, plan_key, resolved_profile,
-                    shares_plan, spec_code_version)
+from .store import (SLOT_COLUMNS, Busy, PlanBusy, RunStore, code_kind, equivalent, eval_episodes, plan_key,
+                    resolved_profile, shares_plan, spec_code_version)
 
 __all__ = ["execute", "run_specs", "train_records", "solver_plan", "evaluations", "progress_episodes", "THREAD_ENV"]
 
@@ -200,7 +200,7 @@ def execute(spec: dict, root: str | None = None, wait_plan: bool = True) -> dict
             if meta is not None and store.is_current(s, meta):
                 status = "done"
             else:
-                _fresh_work(work, spec_code_version(s))
+                _fresh_work(work, spec_code_version(s), store, s)
                 try:
                     tables, info = train_records(s, work, store, wait=wait_plan)
                 except PlanBusy:  # nothing computed: leave the run "missing", not "partial"
@@ -215,11 +215,15 @@ def execute(spec: dict, root: str | None = None, wait_plan: bool = True) -> dict
             "seconds": (store.meta(s) or {}).get("timing", {}).get("seconds")}
 
 
-def _fresh_work(work: Path, version: str) -> None:
-    """Keep an interrupted run's checkpoint only if the same code (``version``) wrote it (never resume across code)."""
+def _fresh_work(work: Path, version: str, store: RunStore, spec: RunSpec) -> None:
+    """Keep an interrupted run's checkpoint only if the same code (``version``) wrote it, or code that
+    ``reprolib runs revalidate`` accepted as equivalent to it for this method and profile (its runs' records
+    came back byte-identical, so its checkpoints hold the same state); otherwise start afresh."""
     tag = work / "code_version"
-    if tag.is_file() and tag.read_text() == version:
-        return
+    if tag.is_file():
+        old = tag.read_text()
+        if old == version or equivalent(store.base(spec), spec.profile, spec.method, old, version) is not None:
+            return
     shutil.rmtree(work)
     work.mkdir(parents=True)
     atomic_write_text(tag, version)
