@@ -62,15 +62,13 @@ def status(labels: dict, store: RunStore) -> dict:
 def orphans(profile: str, scenarios: tuple, store: RunStore) -> list:
     """Published run directories of ``profile`` and ``scenarios`` in ``store`` that no run of the whole grid
     (every label) names: left behind when a configuration change gave a run a new hash. Sorted paths."""
-    from .store import default_root
-
     names = set()
     for s in _distinct(make_grid(profile, scenarios, None)):
         try:
             names.add(store.path(s).name)
         except ConfigError:  # preset not defined: it has no directory
             pass
-    root = store.root if store.root is not None else default_root(profile)
+    root = store.profile_root(profile)
     return sorted(p for sc in scenarios if (root / profile / sc).is_dir() for p in (root / profile / sc).iterdir()
                   if p.is_dir() and (p / "run.json").is_file() and p.name not in names)
 

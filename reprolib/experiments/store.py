@@ -286,8 +286,12 @@ class RunStore:
     def __init__(self, root: str | os.PathLike | None = None):
         self.root = Path(root) if root is not None else None
 
+    def profile_root(self, profile: str) -> Path:
+        """The store root that holds ``profile``'s runs (``root``, else :func:`default_root`)."""
+        return self.root if self.root is not None else default_root(profile)
+
     def base(self, spec: RunSpec) -> Path:
-        return self.root if self.root is not None else default_root(spec.profile)
+        return self.profile_root(spec.profile)
 
     def path(self, spec: RunSpec) -> Path:
         """The published directory of ``spec``."""
