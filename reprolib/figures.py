@@ -18,6 +18,11 @@ process killed mid-save leaves the previous version of the figure and its entry,
 never a mix.  The manifest's read-modify-write runs under a file lock, so two notebooks executed
 at the same time cannot lose each other's entries; the lock holder first finishes what a killed
 writer left (:func:`repair`).  :func:`verify_manifest` lists files that do not match their entry.
+
+A save made after the notebook read runs from the run store (:func:`reprolib.experiments.load`) records them
+in its part as ``runs``: ``{"<profile>/<scenario>": {run directory: records digest}}``, every run read so far
+by the process (what the output can depend on).  :func:`verify_runs` lists the entries made from runs that are
+no longer in the store or whose records changed since (e.g. after ``reprolib runs prune`` or a recomputation).
 """
 from __future__ import annotations
 
@@ -64,6 +69,7 @@ __all__ = [
     "style",
     "to_markdown",
     "verify_manifest",
+    "verify_runs",
 ]
 
 DPI = 150
@@ -349,6 +355,54 @@ def verify_manifest(directory: str | os.PathLike | None = None) -> list[str]:
     return problems
 
 
+def verify_runs(directory: str | os.PathLike | None = None, store: str | os.PathLike | None = None) -> list[str]:
+    """Manifest entries made from runs that the run store no longer holds as they were read.
+
+    Parameters
+    ----------
+    directory : path-like, optional
+        The figures directory (default :func:`figures_dir`).
+    store : path-like, optional
+        The run store root (default: each profile's default store, as :class:`reprolib.experiments.RunStore`).
+
+    Returns
+    -------
+    list of str
+        One sentence per entry that has a run which is not published any more or whose records' digest differs
+        from the one recorded at the save, naming the entry, counts, a few runs and the notebook to rerun
+        (empty = every recorded run is in the store unchanged; entries without ``runs`` are not checked).
+    """
+    from .experiments import RunStore
+    from .experiments.results import records_digest
+
+    st = RunStore(store)
+    try:
+        entries = load_manifest(directory)["entries"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        return [f"{figures_dir(directory) / MANIFEST_NAME} is unreadable: {exc}"]
+    problems = []
+    for label, entry in entries.items():
+        used: dict[str, str] = {}
+        for part in entry.get("parts", {}).values():
+            for group, runs in part.get("runs", {}).items():
+                used.update({f"{group}/{h}": d for h, d in runs.items()})
+        gone, changed = [], []
+        for rel, digest in sorted(used.items()):
+            profile = rel.split("/", 1)[0]
+            meta = st.profile_root(profile) / rel / "run.json"
+            if not meta.is_file():
+                gone.append(rel)
+            elif records_digest(json.loads(meta.read_text())) != digest:
+                changed.append(rel)
+        if gone or changed:
+            nb = entry.get("notebook") or "?"
+            what = "; ".join(f"{len(v)} {w} (e.g. {', '.join(v[:2])})" for v, w in
+                             ((gone, "no longer in the store"), (changed, "recomputed since")) if v)
+            problems.append(f"{label} was made from {len(used)} runs, {what}: rerun its notebook {nb} "
+                            f"(reprolib reproduce --only {nb[:2]})")
+    return problems
+
+
 def _provenance(kind: str, caption: str, scenario: Any, seeds: Any, extra: Mapping | None) -> dict:
     ctx = run_context()
     rec = {
@@ -365,6 +419,11 @@ def _provenance(kind: str, caption: str, scenario: Any, seeds: Any, extra: Mappi
     }
     if extra:
         rec["extra"] = _plain(dict(extra))
+    from .experiments.results import runs_read
+
+    runs = runs_read()
+    if runs:
+        rec["runs"] = runs
     return rec
 
 

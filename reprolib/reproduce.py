@@ -373,6 +373,16 @@ def _describe_failure(rec: dict) -> str:
     return f"notebook {rec['notebook']} failed in {where}{line}: {err['ename']}: {err['evalue']}{log}"
 
 
+def _stale_figures(figs: Path) -> list[str]:
+    """:func:`reprolib.figures.verify_runs` of the figures directory (a failure of the check is reported, not raised)."""
+    from . import figures
+
+    try:
+        return figures.verify_runs(figs)
+    except Exception as exc:  # the summary must be written whatever the check meets
+        return [f"the check of the figures' runs failed: {exc!r}"]
+
+
 def format_summary(summary: Mapping) -> str:
     """The closing note of a run: outcome, time, where the outputs are and what to open next.
 
@@ -397,6 +407,8 @@ def format_summary(summary: Mapping) -> str:
         lines.append(f"  repaired before the run: {w}")
     for w in summary.get("manifest_problems", []):
         lines.append(f"  warning: {w}")
+    for w in summary.get("stale_figures", []):
+        lines.append(f"  stale: {w}")
     first_ok = next((r for r in recs if r["status"] == "ok" and r.get("output")), None)
     if ok < len(recs):
         bad = [r["notebook"] for r in recs if r["status"] != "ok"]
@@ -595,6 +607,7 @@ def run(
             "committed_figures_untouched": figs != _figures.default_figures_dir("paper", base).resolve(),
             "repaired": repaired_notes,
             "manifest_problems": repaired["problems"],
+            "stale_figures": _stale_figures(figs),
             "git": git,
             "versions": package_versions(),
             "python": sys.version.split()[0],

@@ -312,6 +312,8 @@ def test_smoke_profile_leaves_committed_figures_alone(project, monkeypatch):
     summary = json.loads((project / "build" / "reproduce.json").read_text())
     note = reproduce.format_summary(summary)
     assert f"{out}/ (5 files" in note and "2 of 2 notebooks ok" in note and "were not touched" in note
+    assert summary["stale_figures"] == [] and "stale:" not in note  # these notebooks read no runs
+    assert "\n  stale: fig:x was made" in reproduce.format_summary({**summary, "stale_figures": ["fig:x was made"]})
     # 8: kernels talk over IPC, so the kernel logs hold no TCP warning (they would with the default transport)
     logs = [Path(r["kernel_log"]) for r in records]
     assert all(p.is_file() for p in logs) and not any("over TCP" in p.read_text() for p in logs)

@@ -4,6 +4,7 @@ import importlib.metadata
 import json
 import multiprocessing
 import os
+import shutil
 import subprocess
 import time
 import warnings
@@ -17,6 +18,8 @@ import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
 from reprolib import figures, provenance  # noqa: E402
+from reprolib.experiments import RunStore, load, specs  # noqa: E402
+from reprolib.experiments.results import forget_reads  # noqa: E402
 
 
 @pytest.fixture
@@ -25,6 +28,7 @@ def outdir(tmp_path, monkeypatch):
     monkeypatch.setenv("REPROLIB_FIGURES", str(d))
     for k in ("REPROLIB_NOTEBOOK", "REPROLIB_PROFILE", "REPROLIB_START"):
         monkeypatch.delenv(k, raising=False)
+    forget_reads()  # runs other tests loaded in this process are not this figure's
     return d
 
 
@@ -255,3 +259,39 @@ def test_style_and_palette():
     pal = figures.method_palette(["ours-mb", "cppo", "ic3net", "dppo", "unknown-method"])
     assert len(set(pal.values())) == 5
     assert pal["ours-mb"] == figures.METHOD_COLORS["ours-mb"]
+
+
+def _publish_run(store, spec, value):
+    frames = {t: pd.DataFrame({"episode": [0, 1], "value": [value, value + 1.0]})
+              for t in ("episodes", "agents", "slots", "evaluations")}
+    store.publish(spec, frames, {"timing": {"seconds": 1.0}})
+
+
+def test_saves_record_the_runs_read_and_verify_runs_finds_removed_and_recomputed_ones(outdir, fig, tmp_path,
+                                                                                        monkeypatch):
+    monkeypatch.setenv("REPROLIB_NOTEBOOK", "15_trajectories.ipynb")
+    store = RunStore(tmp_path / "runs")
+    todo = specs("fig:traj", "smoke", "paper")
+    for i, s in enumerate(todo):
+        _publish_run(store, s, float(i))
+    figures.save_figure(fig, label="nb:before", name="before")  # nothing read yet: no runs recorded
+    load("fig:traj", "episodes", profile="smoke", scenario="paper", store=store)
+    figures.save_figure(fig, label="fig:traj", name="traj")
+    entries = figures.load_manifest(outdir)["entries"]
+    assert "runs" not in entries["nb:before"]["parts"]["before"]
+
+    def digest(run_dir):  # independently: the SHA-256 of each record file on disk
+        files = {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(run_dir.glob("*.csv.gz"))}
+        return hashlib.sha256(json.dumps(files, sort_keys=True).encode()).hexdigest()[:12]
+
+    want = {store.path(s).name: digest(store.path(s)) for s in todo}
+    assert entries["fig:traj"]["parts"]["traj"]["runs"] == {"smoke/paper": dict(sorted(want.items()))}
+    assert figures.verify_runs(outdir, store.root) == []
+
+    _publish_run(store, todo[0], 99.0)  # recomputed with other records
+    shutil.rmtree(store.path(todo[1]))   # pruned
+    problems = figures.verify_runs(outdir, store.root)
+    assert len(problems) == 1 and problems[0].startswith("fig:traj ")
+    assert f"1 no longer in the store (e.g. smoke/paper/{store.path(todo[1]).name})" in problems[0]
+    assert f"1 recomputed since (e.g. smoke/paper/{store.path(todo[0]).name})" in problems[0]
+    assert "reprolib reproduce --only 15" in problems[0]

@@ -73,6 +73,19 @@ def orphans(profile: str, scenarios: tuple, store: RunStore) -> list:
                   if p.is_dir() and (p / "run.json").is_file() and p.name not in names)
 
 
+def _stale_figures(store: RunStore) -> list[str]:
+    """:func:`reprolib.figures.verify_runs` of the committed figures (none for another store than the default: the
+    committed figures were made from the committed results)."""
+    from .. import figures
+
+    if store.root is not None:
+        return []
+    figs = figures.default_figures_dir("paper")
+    if not (figs / figures.MANIFEST_NAME).is_file():
+        return []
+    return figures.verify_runs(figs)
+
+
 def _revalidated(spec, store: RunStore) -> bool:
     """A done run computed by other code (accepted through the store's equivalence file)."""
     from .store import spec_code_version
@@ -268,6 +281,8 @@ def main(args) -> int:
             if plans:
                 print(f"solver plans (shared by a solver's runs of all seeds): {sum(plans.values())} of {len(plans)} "
                       "in the store")
+            for w in _stale_figures(store):
+                print(f"stale figure: {w}")
         return 0
     if args.action == "revalidate":
         return _revalidate(args, labels, store)

@@ -2,9 +2,16 @@
 
 :func:`load` returns one tidy table over every run a paper label needs; a run that is not in the store makes
 it raise :class:`MissingRunsError`, whose message names the runs and the command that computes them.
+
+Every run :func:`load` reads is logged for the process (:func:`runs_read`): a figure or table saved afterwards
+records those runs and their records' digests in its manifest entry (:func:`reprolib.figures.save_figure`), so
+that :func:`reprolib.figures.verify_runs` can tell when a committed figure was made from runs that are no longer
+in the store or were recomputed since.
 """
 from __future__ import annotations
 
+import hashlib
+import json
 import warnings
 
 import pandas as pd
@@ -13,7 +20,11 @@ from ..validation import ConfigError
 from .grid import RunSpec, specs
 from .store import RunStore, run_key
 
-__all__ = ["MissingRunsError", "StaleRunsWarning", "load", "sweep_values", "command_for"]
+__all__ = ["MissingRunsError", "StaleRunsWarning", "load", "sweep_values", "command_for", "runs_read", "forget_reads",
+           "records_digest"]
+
+#: Runs read by :func:`load` in this process: ``{"<profile>/<scenario>": {run hash: records digest}}``.
+_READ: dict[str, dict[str, str]] = {}
 
 
 class MissingRunsError(ConfigError):
@@ -27,6 +38,22 @@ class StaleRunsWarning(UserWarning):
 def command_for(label: str, profile: str, scenario: str) -> str:
     """The command that computes the runs of ``label``."""
     return f"reprolib runs run --profile {profile} --scenario {scenario} --only {label}"
+
+
+def records_digest(meta: dict) -> str:
+    """12-hex digest of a published run's records (the SHA-256 of each table file, from its ``run.json``)."""
+    return hashlib.sha256(json.dumps(meta["files"], sort_keys=True).encode()).hexdigest()[:12]
+
+
+def runs_read() -> dict[str, dict[str, str]]:
+    """The runs :func:`load` has read in this process, ``{"<profile>/<scenario>": {run hash: records digest}}``
+    (sorted; a copy)."""
+    return {g: dict(sorted(v.items())) for g, v in sorted(_READ.items())}
+
+
+def forget_reads() -> None:
+    """Empty the log of :func:`runs_read` (e.g. between independent notebooks run in one process)."""
+    _READ.clear()
 
 
 def sweep_values(spec: RunSpec) -> dict:
@@ -96,7 +123,9 @@ def load(label: str, table: str = "episodes", *, profile: str = "paper", scenari
     parts = []
     for s in todo:
         df = st.read(s, table)
+        name = st.path(s).name
+        _READ.setdefault(f"{s.profile}/{s.scenario}", {})[name] = records_digest(st.meta(s))
         meta = {"method": s.method, "seed": s.seed, "scenario": s.scenario, "profile": s.profile,
-                "run": st.path(s).name, **sweep_values(s)}
+                "run": name, **sweep_values(s)}
         parts.append(df.assign(**meta))
     return pd.concat(parts, ignore_index=True)
