@@ -32,6 +32,11 @@ def label_notebook(label: str) -> str:
     return "?"
 
 
+def _count(v) -> str:
+    """A count for the report (a column holding blanks comes back from pandas as float: 5.0 -> "5")."""
+    return str(int(v)) if isinstance(v, float) and v.is_integer() else str(v)
+
+
 def runs_summary(vt: pd.DataFrame, store=None, profile: str = "paper") -> tuple[pd.DataFrame, dict]:
     """Per (label, preset): results profile, runs, seeds, training seconds and run directories (for a label without
     a complete set: how many runs of each results profile of ``profile`` are done); and the code versions."""
@@ -161,7 +166,7 @@ def render(vt: pd.DataFrame, profile: str, store=None) -> str:
            "|---|---|---|---:|---:|---:|---|---|"]
     for r in runs.fillna("").to_dict("records"):
         out.append(f"| `{r['label']}` ({label_notebook(r['label'])}) | {r['scenario']} | {r['profile']} | {r['runs']} | "
-                   f"{r.get('seeds', '')} | {r.get('train_seconds', '')} | {r.get('not_available', '')} | "
+                   f"{_count(r.get('seeds', ''))} | {r.get('train_seconds', '')} | {r.get('not_available', '')} | "
                    + (f"{r['progress']} (`reprolib runs status`) |" if r.get("progress") else
                       f"`{r.get('directory', '')}`: {r.get('hashes', '')} |"))
     if profile == "paper":
