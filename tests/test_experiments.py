@@ -251,6 +251,25 @@ def test_prune_removes_only_the_runs_no_label_names(tmp_path, capsys):
     assert main(["runs", "prune", "--profile", "smoke", "--only", "fig:traj", "--store", str(tmp_path)]) == 2
 
 
+def test_cli_method_filter_selects_one_method_of_the_labels(tmp_path, capsys):
+    store = RunStore(tmp_path)
+    dppo = [s for s in specs("fig:traj", "smoke", "paper") if s.method == "dppo"]
+    _publish(store, dppo[0])
+    assert main(["runs", "status", "--profile", "smoke", "--scenario", "paper", "--method", "dppo",
+                 "--store", str(tmp_path), "--json"]) == 0
+    st = json.loads(capsys.readouterr().out)
+    assert set(st) == {lab for lab in LABELS if any(s.method == "dppo" for s in specs(lab, "smoke", "paper"))}
+    assert "tab:ablation" not in st and st["fig:traj"]["total"] == len(dppo) and st["fig:traj"]["done"] == 1
+    assert main(["runs", "plan", "--profile", "smoke", "--scenario", "paper", "--only", "fig:traj",
+                 "--method", "dppo", "--method", "cppo", "--store", str(tmp_path)]) == 0
+    listed = [line.strip() for line in capsys.readouterr().out.splitlines() if line.startswith("  ")]
+    assert listed and {n.split("/")[0] for n in listed} == {"dppo", "cppo"} and dppo[0].name() not in listed
+    assert main(["runs", "status", "--profile", "smoke", "--only", "fig:traj", "--method", "matd3",
+                 "--store", str(tmp_path)]) == 2  # not a method of fig:traj
+    assert "--method matd3 is invalid here" in capsys.readouterr().err
+    assert main(["runs", "prune", "--profile", "smoke", "--method", "dppo", "--store", str(tmp_path)]) == 2
+
+
 def test_cli_status_says_how_far_an_interrupted_run_got(tmp_path, capsys):
     store = RunStore(tmp_path)
     a, b = specs("fig:traj", "smoke", "paper")[:2]

@@ -29,6 +29,8 @@ def add_parser(sub) -> None:
     p.add_argument("--scenario", action="append", choices=SCENARIOS,
                    help="scenario preset; repeat for several (default: all)")
     p.add_argument("--only", choices=list(LABELS), help="one paper label")
+    p.add_argument("--method", action="append",
+                   help="only the runs of this method id (repeat for several; default: every method of the grid)")
     p.add_argument("--jobs", type=int, default=1, help="local worker processes")
     p.add_argument("--scheduler", help="Dask scheduler address instead of local processes")
     p.add_argument("--store", help="store root (default: paper/results, the committed store; $REPROLIB_RUNS overrides it)")
@@ -84,6 +86,21 @@ def _stale_figures(store: RunStore) -> list[str]:
     if not (figs / figures.MANIFEST_NAME).is_file():
         return []
     return figures.verify_runs(figs)
+
+
+def _only_methods(labels: dict, wanted: list[str] | None) -> dict:
+    """``labels`` with only the runs of the method ids ``wanted`` (all for None); labels left without runs are dropped."""
+    if not wanted:
+        return labels
+    from ..cli import UsageError
+
+    known = sorted({s.method for specs in labels.values() for s in specs})
+    bad = [m for m in wanted if m not in known]
+    if bad:
+        raise UsageError(f"--method {', '.join(bad)} is invalid here: the selected labels have the methods "
+                         f"{', '.join(known)}")
+    out = {lab: [s for s in specs if s.method in wanted] for lab, specs in labels.items()}
+    return {lab: specs for lab, specs in out.items() if specs}
 
 
 def _revalidated(spec, store: RunStore) -> bool:
@@ -248,7 +265,8 @@ def main(args) -> int:
 
     if args.jobs < 1:
         raise UsageError(f"--jobs = {args.jobs} is invalid: must be >= 1")
-    labels = make_grid(args.profile, tuple(args.scenario or SCENARIOS), args.only)
+    grid = make_grid(args.profile, tuple(args.scenario or SCENARIOS), args.only)
+    labels = _only_methods(grid, args.method)
     store = RunStore(args.store)
     st = status(labels, store)
     if args.action == "status":
@@ -293,8 +311,8 @@ def main(args) -> int:
     if args.action == "plan":
         stale_learners = any(store.state(s) == "stale" and code_kind(s.method) == "learner" for s in todo)
         ev_bench = bench_evaluation(args.profile, store, args.bench) if stale_learners else {}
-        rates = measured_rates(labels, store, ev_bench)
-        solver, n_plans = plan_estimates(todo, store, labels)
+        rates = measured_rates(grid, store, ev_bench)  # rates from every finished run, not only the listed methods
+        solver, n_plans = plan_estimates(todo, store, grid)
         benched = bench_rates([s for s in todo if s not in solver and estimate_seconds(s, rates) is None], store,
                               args.bench)
         source = {s: ("plan" if solver[s] is not None else None) if s in solver else
@@ -362,10 +380,11 @@ def _revalidate(args, labels: dict, store: RunStore) -> int:
 def _prune(args, store: RunStore) -> int:
     import shutil
 
-    if args.only:
+    if args.only or args.method:
         from ..cli import UsageError
 
-        raise UsageError("--only is invalid with prune: orphans are runs that no label of the grid names")
+        raise UsageError(f"{'--only' if args.only else '--method'} is invalid with prune: orphans are runs that no "
+                         "label of the grid names")
     lost = orphans(args.profile, tuple(args.scenario or SCENARIOS), store)
     for p in lost:
         meta = json.loads((p / "run.json").read_text())
