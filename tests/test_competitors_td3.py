@@ -203,3 +203,28 @@ def test_td3_learns_pendulum_to_the_published_td3_return():
     returns = offpolicy.evaluate_returns(rec, lambda: gym.make("Pendulum-v1"), episodes=10, seed=123)
     print(f"TD3 Pendulum-v1 after 20 096 steps: mean return {np.mean(returns):.1f} over 10 episodes")
     assert np.mean(returns) >= -195.99 - 119.03, returns
+
+
+def test_replay_checkpoint_rebuilds_the_next_states_from_the_next_push_bit_for_bit():
+    """Two environment copies (2 rows per push), episodes of 3 steps, 11 pushes into 16 rows (wrapped): x2, z2
+    are stored only where they are not the same copy's next x, z (episode ends, the newest rows)."""
+    shapes = {"x": (2, 4), "z": (3,), "a": (2, 1), "r": (2,), "x2": (2, 4), "z2": (3,), "term": ()}
+    rng = np.random.default_rng(0)
+    rp = td3.Replay(16, shapes, seed=0)
+    x, z = rng.normal(size=(2, 2, 4)).astype(np.float32), rng.normal(size=(2, 3)).astype(np.float32)
+    for t in range(11):
+        nx, nz = rng.normal(size=x.shape).astype(np.float32), rng.normal(size=z.shape).astype(np.float32)
+        end = t % 3 == 2  # the stored next state is the final one; the next push starts a new episode
+        x2, z2 = (rng.normal(size=x.shape).astype(np.float32), rng.normal(size=z.shape).astype(np.float32)) if end \
+            else (nx, nz)
+        rp.push({"x": x, "z": z, "a": rng.normal(size=(2, 2, 1)).astype(np.float32),
+                 "r": np.ones((2, 2), np.float32), "x2": x2, "z2": z2, "term": np.full(2, float(end), np.float32)})
+        x, z = nx, nz
+    sd = rp.state_dict()
+    assert "x2" not in sd["data"] and "z2" not in sd["data"]
+    assert 0 < len(sd["sparse"]["x2"][0]) <= 8  # of 16 rows: 3 episode ends in the ring (2 rows each), the newest 2
+    back = td3.Replay(16, shapes, seed=5)
+    back.load_state_dict(sd)
+    for k in shapes:
+        assert np.array_equal(back.data[k], rp.data[k]), k
+    assert back.stride == 2 and back.size == rp.size and back.pos == rp.pos

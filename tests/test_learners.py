@@ -388,3 +388,55 @@ def test_buffer_checkpoint_stores_only_what_is_read_again():
     torch.testing.assert_close(back.gather(recent, ["adv"])["adv"], buf.gather(recent, ["adv"])["adv"])
     assert torch.all(back.gather(buf.positions()[:4], ["adv"])["adv"] == 0)  # never read again: not stored
     assert back.data["x"].shape[1] == buf.data["x"].shape[1] and back.head == buf.head
+
+
+def _pushes(buf, iterations=5, n=4, U=3, seed=0):
+    """``iterations`` pushes of ``n`` rows: ``x`` the same for every agent, ``y`` per agent."""
+    g = torch.Generator().manual_seed(seed)
+    for it in range(iterations):
+        x = torch.randn(1, n, 2, generator=g).expand(U, n, 2)
+        buf.push({"x": x, "y": torch.randn(U, n, 3, generator=g)}, it)
+    return buf
+
+
+def test_shared_fields_are_stored_once_and_read_back_as_per_agent_copies():
+    shared, plain = _pushes(FifoBuffer(10, 3, shared=("x",))), _pushes(FifoBuffer(10, 3))  # 20 rows into 10
+    assert shared.data["x"].shape[0] == 1 and plain.data["x"].shape[0] == 3 and shared.data["y"].shape[0] == 3
+    g = torch.Generator().manual_seed(1)
+    for idx in (torch.randint(0, 10, (7,), generator=g), torch.randint(0, 10, (3, 7), generator=g)):
+        a, b = shared.gather(idx), plain.gather(idx)
+        for k in ("x", "y"):
+            assert torch.equal(a[k], b[k]) and a[k].is_contiguous() and a[k].stride() == b[k].stride(), k
+    for buf in (shared, plain):
+        buf.keep_from(3)
+    pos = plain.positions()
+    assert torch.equal(shared.gather(pos)["x"], plain.gather(pos)["x"])
+    # checkpoints: a shared one, and one written before the field was shared, both load into a shared buffer
+    for sd in (shared.state_dict(), plain.state_dict()):
+        back = FifoBuffer(1, 1, shared=("x",))
+        back.load_state_dict(sd)
+        assert back.data["x"].shape[0] == 1 and torch.equal(back.gather(pos)["x"], plain.gather(pos)["x"])
+    with pytest.raises(ValueError, match="'x' is declared shared"):
+        shared.push({"x": torch.randn(3, 2, 2), "y": torch.randn(3, 2, 3)}, 9)
+
+
+def test_cppo_stores_the_global_state_and_joint_action_once_without_changing_a_number(monkeypatch):
+    from reprolib.learners import learner as learner_mod
+    from reprolib.learners.methods import get_method
+    from reprolib.learners.toy import SwarmEnv
+    from reprolib.learners.train import Learner
+    from reprolib.learners.vec import make_core
+
+    def run():
+        core = make_core(lambda: SwarmEnv(num_agents=3, kappa=1, horizon=8), 2)
+        lr = Learner(get_method("cppo-mb", model__steps=3, rollout__warmup_episodes=0), core, seed=4, steps=8,
+                     total_iterations=3)
+        return lr, [lr.run_iteration() for _ in range(3)]
+
+    lr, rows = run()
+    assert {k for k, v in lr.DE.data.items() if v.shape[0] == 1} == {"x", "x_next", "ja"}
+    assert {k for k, v in lr.DM.data.items() if v.shape[0] == 1} == {"x", "ja"}  # model rows were pushed
+    monkeypatch.setattr(learner_mod, "CENTRAL_SHARED_FIELDS", ())
+    lr_plain, rows_plain = run()
+    assert all(v.shape[0] == 3 for v in lr_plain.DE.data.values())
+    assert repr(rows) == repr(rows_plain)  # every episode and per-agent record, exactly (repr: NaN == NaN)

@@ -158,21 +158,28 @@ class StackedMLP(nn.Module):
 class Replay:
     """Uniform replay of transitions ``(x [A, in], z, a [A, act], r [A], z', x', terminal)`` in numpy arrays.
 
-    Sampling uses its own ``numpy.random.Generator`` (checkpointed with the buffer).
+    Sampling uses its own ``numpy.random.Generator`` (checkpointed with the buffer). A checkpoint stores
+    ``x2`` and ``z2`` only where they differ from ``x`` and ``z`` of the row one push later (the same
+    environment copy's next step: every push holds one row per copy), i.e. at episode ends and the newest
+    rows; the rest is rebuilt on load, bit for bit.
     """
 
     FIELDS = ("x", "z", "a", "r", "x2", "z2", "term")
+    #: ``(next-state field, state field)`` pairs a checkpoint rebuilds from the successor row.
+    SUCCESSORS = (("x2", "x"), ("z2", "z"))
 
     def __init__(self, capacity: int, shapes: dict, seed: int):
         self.capacity = int(capacity)
         self.data = {k: np.zeros((self.capacity, *shapes[k]), np.float32) for k in self.FIELDS}
         self.size = 0
         self.pos = 0
+        self.stride = 1  # rows per push (environment copies): a row's successor is ``stride`` rows later
         self.rng = np.random.default_rng(seed)
 
     def push(self, batch: dict) -> None:
         """Append ``n`` transitions (arrays with leading dimension ``n``), overwriting the oldest."""
         n = len(batch["r"])
+        self.stride = n
         idx = (self.pos + np.arange(n)) % self.capacity
         for k in self.FIELDS:
             self.data[k][idx] = batch[k]
@@ -183,14 +190,35 @@ class Replay:
         idx = self.rng.integers(0, self.size, size=n)
         return {k: torch.from_numpy(v[idx]) for k, v in self.data.items()}
 
+    def _successor(self) -> np.ndarray:
+        """Storage position ``stride`` rows later, within the valid rows."""
+        n = self.size
+        return (np.arange(n) + self.stride) % max(n, 1)
+
     def state_dict(self) -> dict:
-        return {"data": {k: v[: self.size] for k, v in self.data.items()}, "size": self.size,
-                "pos": self.pos, "rng": self.rng.bit_generator.state}
+        n, data, sparse = self.size, {}, {}
+        succ = self._successor()
+        for k, v in self.data.items():
+            v = v[:n]
+            pair = dict(self.SUCCESSORS).get(k)
+            if pair is None:
+                data[k] = v
+                continue
+            same = (v == self.data[pair][:n][succ]).reshape(n, -1).all(-1)
+            rows = np.flatnonzero(~same)
+            sparse[k] = (rows, v[rows])
+        return {"data": data, "sparse": sparse, "stride": self.stride, "size": n, "pos": self.pos,
+                "rng": self.rng.bit_generator.state}
 
     def load_state_dict(self, sd: dict) -> None:
         for k, v in sd["data"].items():
             self.data[k][: len(v)] = v
         self.size, self.pos = sd["size"], sd["pos"]
+        self.stride = sd.get("stride", 1)
+        succ = self._successor()
+        for k, (rows, vals) in sd.get("sparse", {}).items():  # absent in checkpoints that stored x2, z2 whole
+            self.data[k][: self.size] = self.data[dict(self.SUCCESSORS)[k]][: self.size][succ]
+            self.data[k][rows] = vals
         self.rng.bit_generator.state = sd["rng"]
 
 

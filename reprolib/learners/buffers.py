@@ -6,6 +6,11 @@ them all, while sampling draws independent indices per agent (or one shared inde
 (Section V: ``|D^E| = |D^M| = 1e5``). Storage grows by doubling up to the capacity, so small runs
 stay small. Each row records the training iteration that produced it, so that the PPO update can
 read only the freshest rows (``PPOConfig.recent_iterations``).
+
+Fields that are the same for every agent by construction (CPPO's global state and joint action) can be
+declared ``shared``: they are stored once per row, ``[1, capacity, ...]``, and read back per agent with the
+same values, shape and layout as if every agent had its own copy (at the paper profile this is the difference
+between 17 and under 5 GB for a ``cppo-mb`` run on the coupled preset; paper/results/README.md).
 """
 from __future__ import annotations
 
@@ -23,12 +28,15 @@ class FifoBuffer:
         Maximum rows per agent; older rows are overwritten first.
     num_agents : int
         ``U``.
+    shared : iterable of str
+        Fields equal for all agents on every row (checked at each push): stored once per row.
     """
 
-    def __init__(self, capacity: int, num_agents: int):
+    def __init__(self, capacity: int, num_agents: int, shared=()):
         if capacity < 1:
             raise ValueError(f"capacity={capacity}; must be >= 1")
         self.capacity, self.U = int(capacity), int(num_agents)
+        self.shared = frozenset(shared)
         self.data: dict[str, torch.Tensor] = {}
         self.iteration = torch.zeros(0, dtype=torch.int64)
         self.size = 0      # valid rows
@@ -43,7 +51,7 @@ class FifoBuffer:
         if new <= self._alloc:
             return
         for k, v in self.data.items():
-            t = torch.zeros((self.U, new) + tuple(v.shape[2:]), dtype=v.dtype)
+            t = torch.zeros((v.shape[0], new) + tuple(v.shape[2:]), dtype=v.dtype)
             t[:, : self._alloc] = v
             self.data[k] = t
         it = torch.full((new,), -1, dtype=torch.int64)
@@ -54,9 +62,15 @@ class FifoBuffer:
         """Append ``rows`` (each ``[U, n, ...]``); the first push fixes the set of fields."""
         n = next(iter(rows.values())).shape[1]
         if not self.data:
-            self.data = {k: torch.zeros((self.U, 0) + tuple(v.shape[2:]), dtype=v.dtype) for k, v in rows.items()}
+            self.data = {k: torch.zeros((self._lead(k), 0) + tuple(v.shape[2:]), dtype=v.dtype) for k, v in rows.items()}
         if set(rows) != set(self.data):
             raise KeyError(f"push fields {sorted(rows)} differ from buffer fields {sorted(self.data)}")
+        for k in self.shared.intersection(rows):
+            v = rows[k]
+            if not torch.equal(v, v[:1].expand_as(v)):
+                raise ValueError(f"field {k!r} is declared shared (the same for every agent) but the pushed rows "
+                                 "differ between agents")
+            rows = {**rows, k: v[:1]}
         if n > self.capacity:  # only the newest `capacity` rows can survive
             rows = {k: v[:, -self.capacity:] for k, v in rows.items()}
             n = self.capacity
@@ -80,7 +94,7 @@ class FifoBuffer:
         """Rows at storage positions ``idx`` (``[n]`` shared, or ``[U, n]`` per agent)."""
         keys = self.data.keys() if fields is None else fields
         if idx.dim() == 1:
-            return {k: self.data[k].index_select(1, idx) for k in keys}
+            return {k: self._per_agent(self.data[k].index_select(1, idx)) for k in keys}
         # per-agent rows: one index_select on the flattened [U * alloc] row axis (several times faster
         # than advanced indexing data[arange(U)[:, None], idx] on CPU; same values)
         U, n = idx.shape
@@ -88,8 +102,19 @@ class FifoBuffer:
         out = {}
         for k in keys:
             v = self.data[k]
-            out[k] = v.reshape(U * v.shape[1], *v.shape[2:]).index_select(0, flat).reshape(U, n, *v.shape[2:])
+            if v.shape[0] == 1 and U > 1:  # shared: every agent's index into the one copy
+                out[k] = v[0].index_select(0, idx.reshape(-1)).reshape(U, n, *v.shape[2:])
+            else:
+                out[k] = v.reshape(U * v.shape[1], *v.shape[2:]).index_select(0, flat).reshape(U, n, *v.shape[2:])
         return out
+
+    def _lead(self, field: str) -> int:
+        """Leading (agent) size of ``field``'s storage: 1 for a shared field."""
+        return 1 if field in self.shared else self.U
+
+    def _per_agent(self, t: torch.Tensor) -> torch.Tensor:
+        """A gathered ``[1, n, ...]`` shared field as the contiguous ``[U, n, ...]`` an unshared one would be."""
+        return t.expand(self.U, *t.shape[1:]).contiguous() if t.shape[0] != self.U else t
 
     def sample(self, n: int, generator: torch.Generator, fields=None, shared: bool = False) -> dict[str, torch.Tensor]:
         """``n`` rows per agent drawn uniformly with replacement.
@@ -183,6 +208,7 @@ class FifoBuffer:
             else:
                 data[k] = v[:, :n].clone()
         return {"capacity": self.capacity, "U": self.U, "size": n, "head": self.head, "alloc": self._alloc,
+                "shared": sorted(self.shared),
                 "iteration": self.iteration[:n].clone(), "data": data, "sparse": sparse,
                 "shapes": {k: (tuple(v.shape[2:]), v.dtype) for k, v in self.data.items()},
                 "successor": successor}
@@ -195,12 +221,13 @@ class FifoBuffer:
         self.iteration[:n] = sd["iteration"]
         self.data = {}
         for k, (shape, dtype) in sd["shapes"].items():
-            t = torch.zeros((self.U, A) + tuple(shape), dtype=dtype)
+            lead = self._lead(k)  # a checkpoint written before the field was shared holds U equal copies
+            t = torch.zeros((lead, A) + tuple(shape), dtype=dtype)
             if k in sd["data"]:
-                t[:, :n] = sd["data"][k]
+                t[:, :n] = sd["data"][k][:lead]
             self.data[k] = t
         succ = sd.get("successor")
         if succ is not None and succ[0] in self.data and n:
             self.data[succ[0]][:, :n] = self.data[succ[1]][:, (torch.arange(n) + 1) % n]
         for k, (pos, vals) in sd["sparse"].items():
-            self.data[k][:, pos] = vals
+            self.data[k][:, pos] = vals[: self.data[k].shape[0]]

@@ -20,6 +20,8 @@ __all__ = ["Learner", "STREAMS", "seed_int", "make_adam"]
 
 #: D^E fields only the PPO update reads (rows of older iterations are never read for them again).
 UPDATE_ONLY_FIELDS = ("logp", "value", "adv", "ret", "done", "g", "t")
+#: Buffer fields a centralised learner (CPPO) holds identically for every agent (``FifoBuffer(shared=...)``).
+CENTRAL_SHARED_FIELDS = ("x", "x_next", "ja")
 
 #: Independent random streams of a run (all derived from its seed).
 STREAMS = {"init": 1, "model_init": 2, "act": 3, "model": 4, "rollout": 5, "ppo": 6}
@@ -80,8 +82,10 @@ class Learner:
                                     U * self.dims.act_feat_dim if central else self.dims.act_feat_dim,
                                     U if central else 1, cfg.model, generator=self.gens["model_init"])
             self.model_opt = make_adam(self.model.parameters(), cfg.model.lr, p.adam_eps)
-        self.DE = FifoBuffer(cfg.model.capacity, U)
-        self.DM = FifoBuffer(cfg.rollout.capacity, U)
+        # CPPO's agents all read the global state and the joint action: one stored copy per row
+        shared = CENTRAL_SHARED_FIELDS if cfg.critic == "central" else ()
+        self.DE = FifoBuffer(cfg.model.capacity, U, shared=shared)
+        self.DM = FifoBuffer(cfg.rollout.capacity, U, shared=shared)
         self.iteration = 0
         self.fresh_reset = core.horizon is not None
         # whole episodes per iteration (fixed horizon, steps = N): B; otherwise iterations are counted
