@@ -201,3 +201,23 @@ def test_store_evaluations_table_equals_per_policy_pettingzoo_evaluations(tmp_pa
     m, s = (got[got.action == a].reset_index(drop=True) for a in ("mode", "sampled"))
     assert (m.env_seed == s.env_seed).all() and (m.random_return == s.random_return).all()
     assert not np.allclose(m["return"], s["return"])
+
+
+def test_sampled_evaluation_is_batched_where_the_draws_do_not_depend_on_the_policy(run_dir, tmp_path):
+    """Sampled episodes run as one batch with per-episode generators fast-forwarded to each episode's start
+    (ours-mb) and give the one-at-a-time numbers exactly; the IC3Net gate's draw (ic3net-gated) depends on the policy, so that
+    method stays one episode at a time, with the same numbers as the PettingZoo loop."""
+    from reprolib.learners.policy import _sampling_is_fixed
+
+    out, _ = run_dir
+    assert _sampling_is_fixed(load_policy(out))
+    got = evaluate(out, episodes=4, seed=2, deterministic=False, out=tmp_path / "e.csv")
+    pd.testing.assert_frame_equal(got, _pettingzoo_evaluation(out, 4, 2, deterministic=False),
+                                  check_exact=False, rtol=1e-9, atol=0)
+    gated = tmp_path / "ic3net-gated"
+    torch.set_num_threads(1)
+    reprolib.train("ic3net-gated", profile="smoke", seed=0, out=gated, profile_overrides={"episodes": 1, "steps": 10})
+    assert not _sampling_is_fixed(load_policy(gated))
+    got = evaluate(gated, episodes=2, seed=1, deterministic=False, out=tmp_path / "g.csv")
+    pd.testing.assert_frame_equal(got, _pettingzoo_evaluation(gated, 2, 1, deterministic=False),
+                                  check_exact=False, rtol=1e-9, atol=0)

@@ -225,7 +225,8 @@ def _policy_rows(pol: Policy, seeds: list[int], deterministic: bool) -> list[dic
     The environment steps all copies at once; the actor acts for each copy on its own (one row, as
     :meth:`Policy.act`): its float32 kernels round differently at other batch sizes, and a trained
     policy's episode amplifies those last bits (relative 1e-5 in returns, 1e-4 in energy terms, measured
-    on a quick-profile ours-mb run). Each sum accumulates the same float64 additions, in the same order
+    on a quick-profile ours-mb run). Sampled actions use one generator per copy, each in the state the shared
+    generator would have at the start of that episode (:func:`_episode_generators`). Each sum accumulates the same float64 additions, in the same order
     (slot by slot, agent by agent), as the PettingZoo loop (``return += sum(rewards.values())``,
     ``sums[key] += info[agent][key]``).
     """
@@ -237,6 +238,10 @@ def _policy_rows(pol: Policy, seeds: list[int], deterministic: bool) -> list[dic
     core = make_uav_core(B, 0, pol.scenario, **{**pol.env_options, "auto_reset": False})
     obs = core.reset(seed=_copy_seeds(seeds))
     states = [lr.ac.initial_state(1) for _ in range(B)]
+    if deterministic or not _sampling_is_fixed(pol):  # (evaluate plays those sampled episodes one at a time)
+        gens = [pol.generator] * B
+    else:
+        gens = _episode_generators(pol, B, core.horizon)
     ret, sums = np.zeros(B), {}
     with torch.no_grad():
         for _ in range(core.horizon):
@@ -244,7 +249,7 @@ def _policy_rows(pol: Policy, seeds: list[int], deterministic: bool) -> list[dic
             acts = []
             for b in range(B):
                 x = lr.make_x(obs[b:b + 1]) if gs is None else lr.make_x(None, gs[b:b + 1])
-                out = lr.ac(x, states[b], generator=pol.generator, deterministic=deterministic)
+                out = lr.ac(x, states[b], generator=gens[b], deterministic=deterministic)
                 states[b] = out["state"]
                 acts.append(lr.env_action(out["action"]))
             obs, rew, _, info = core.step(np.concatenate(acts))
@@ -267,6 +272,29 @@ def _policy_rows(pol: Policy, seeds: list[int], deterministic: bool) -> list[dic
     return [{"return": float(ret[b]), **{k: float(acc[b]) for k, acc in sums.items()}} for b in range(B)]
 
 
+def _sampling_is_fixed(pol: Policy) -> bool:
+    """Whether a sampled action consumes the same draws whatever the inputs: one Gaussian noise tensor per step
+    (box actions, no IC3Net gate, whose categorical draw depends on the probabilities)."""
+    return pol.learner.dims.action_kind == "box" and not pol.learner.cfg.gate
+
+
+def _episode_generators(pol: Policy, episodes: int, horizon: int) -> list[torch.Generator]:
+    """For ``episodes`` sampled episodes played one after another with ``pol.generator``: a generator per episode
+    in the state the shared one would have at that episode's start, and ``pol.generator`` advanced past them all.
+
+    One sampled step draws ``torch.randn([U, 1, act_dim])`` (:meth:`ActorCritic.forward` on one copy), so
+    skipping ``horizon`` such draws reaches the next episode's state without playing the episode; the episodes
+    can then be stepped together and give the draws, and so the numbers, of the one-at-a-time loop.
+    """
+    lr, out = pol.learner, []
+    shape = (lr.U, 1, lr.dims.act_dim)
+    for _ in range(episodes):
+        out.append(torch.Generator().set_state(pol.generator.get_state()))
+        for _ in range(horizon):
+            torch.randn(shape, generator=pol.generator)
+    return out
+
+
 def evaluate(run_dir, *, episodes: int = 10, seed: int = 0, deterministic: bool = True,
              out=None, checkpoint=None, references: pd.DataFrame | None = None) -> pd.DataFrame:
     """Per-episode metrics of a run's policy on held-out seeds, with the reference returns on the same seeds.
@@ -280,9 +308,10 @@ def evaluate(run_dir, *, episodes: int = 10, seed: int = 0, deterministic: bool 
     (a run evaluating several policies computes it once); None computes it.
 
     The episodes run as one batch of the core (copy ``k`` = episode ``k``; the actor acts row by row), which gives
-    the numbers of stepping the PettingZoo env one episode at a time (bit-identical where measured). Sampled actions (``deterministic=False``) and
-    shared random streams run one episode at a time, so that the sampling generator's draws follow the
-    episodes in order.
+    the numbers of stepping the PettingZoo env one episode at a time (bit-identical where measured). Sampled actions
+    (``deterministic=False``) are batched too, each episode with the sampling generator's state at its start in
+    the one-at-a-time order (:func:`_episode_generators`), except where a draw depends on the policy's output (the
+    IC3Net gate): those, and shared random streams, run one episode at a time.
     """
     check_int("episodes", episodes, low=1)
     check_int("seed", seed, low=0)
@@ -295,7 +324,8 @@ def evaluate(run_dir, *, episodes: int = 10, seed: int = 0, deterministic: bool 
     if missing:
         raise ConfigError(f"references lack env_seed(s) {missing[:3]}{'...' if len(missing) > 3 else ''}: "
                           "give a reference_table of this evaluation's seeds")
-    groups = [seeds] if deterministic and _separable(pol.env_options) else [[s] for s in seeds]
+    batched = _separable(pol.env_options) and (deterministic or _sampling_is_fixed(pol))
+    groups = [seeds] if batched else [[s] for s in seeds]
     results = [r for g in groups for r in _policy_rows(pol, g, deterministic)]
     rows = []
     for k, (s, res) in enumerate(zip(seeds, results)):
