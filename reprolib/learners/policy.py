@@ -226,9 +226,10 @@ def _policy_rows(pol: Policy, seeds: list[int], deterministic: bool) -> list[dic
     :meth:`Policy.act`): its float32 kernels round differently at other batch sizes, and a trained
     policy's episode amplifies those last bits (relative 1e-5 in returns, 1e-4 in energy terms, measured
     on a quick-profile ours-mb run). Sampled actions use one generator per copy, each in the state the shared
-    generator would have at the start of that episode (:func:`_episode_generators`). Each sum accumulates the same float64 additions, in the same order
-    (slot by slot, agent by agent), as the PettingZoo loop (``return += sum(rewards.values())``,
-    ``sums[key] += info[agent][key]``).
+    generator would have at the start of that episode (:func:`_episode_generators`); where the draws depend on
+    the policy (:func:`_sampling_is_fixed` is False) the copies share ``pol.generator``, so such episodes must
+    come one per call. Each sum accumulates the same float64 additions, in the same order (slot by slot, agent
+    by agent), as the PettingZoo loop (``return += sum(rewards.values())``, ``sums[key] += info[agent][key]``).
     """
     from reprolib.env.core import COPY_INFO_KEYS
 
