@@ -302,6 +302,35 @@ def test_measured_rates_count_the_held_out_evaluation_and_give_stale_runs_the_cu
     assert rates[("ours-mb", "smoke")] == pytest.approx(((3.0 + 3.0) / eps + (6.0 + 3.0) / eps) / 2)
 
 
+def test_rates_are_taken_at_the_finest_level_the_store_has(tmp_path, capsys):
+    from reprolib.experiments.command import measured_rates
+    from reprolib.experiments.execute import estimate_seconds, rate_level
+
+    store = RunStore(tmp_path)
+    eps = get_profile("smoke").episodes
+    on_paper, on_coupled = (RunSpec.make("ours-mb", 0, scenario=sc, profile="smoke") for sc in ("paper", "coupled"))
+    for spec, secs in ((on_paper, 10.0), (on_coupled, 30.0)):
+        _publish(store, spec)
+        meta = json.loads((store.path(spec) / "run.json").read_text())
+        meta["timing"] = {"seconds": secs, "evaluation_seconds": 0.0}
+        (store.path(spec) / "run.json").write_text(json.dumps(meta))
+    rates = measured_rates({"fig:traj": [on_paper, on_coupled]}, store)
+    other_seed = RunSpec.make("ours-mb", 1, scenario="coupled", profile="smoke")
+    sweep_cell = RunSpec.make("ours-mb", 0, scenario="coupled", profile="smoke", method_overrides={"branches": 8})
+    dppo = RunSpec.make("dppo", 0, scenario="coupled", profile="smoke")
+    # each preset its own rate, not the median of both (20 s)
+    assert estimate_seconds(other_seed, rates) == pytest.approx(30.0)
+    assert estimate_seconds(RunSpec.make("ours-mb", 1, profile="smoke"), rates) == pytest.approx(10.0)
+    assert rate_level(other_seed, rates) == "configuration and preset"
+    assert rate_level(sweep_cell, rates) == "method and preset" and estimate_seconds(sweep_cell, rates) == \
+        pytest.approx(30.0)
+    assert rate_level(dppo, rates) is None  # ours-mb is model-based, dppo model-free: no rate at any level
+    unmeasured_mb = RunSpec.make("cppo-mb", 0, scenario="coupled", profile="smoke")
+    assert rate_level(unmeasured_mb, rates) == "setting" and estimate_seconds(unmeasured_mb, rates) == \
+        pytest.approx(20.0)
+    assert rates[("ours-mb", "smoke")] == pytest.approx(20.0 / eps)
+
+
 def test_plan_counts_a_shared_solver_plan_once(tmp_path, capsys):
     from reprolib.experiments.command import plan_estimates
 

@@ -6,7 +6,7 @@ import statistics
 from collections import Counter
 
 from ..profiles import PROFILE_NAMES
-from .execute import estimate_seconds, run_specs
+from .execute import RATE_LEVELS, estimate_seconds, rate_keys, rate_level, run_specs
 from .grid import LABELS, SCENARIOS, make_grid
 from ..validation import ConfigError
 from .store import RunStore, code_kind, plan_hash, resolved_profile, run_hash, shares_plan
@@ -123,16 +123,19 @@ def _checkpointed_episodes(store: RunStore, spec) -> int | None:
 
 
 def measured_rates(labels: dict, store: RunStore, evaluation: dict | None = None) -> dict:
-    """Seconds per training episode, the median over the store's finished runs, keyed by ``(method, profile)``
-    and by ``(setting, profile)`` (``model-free``/``model-based``: the fallback for an unmeasured method).
+    """Seconds per training episode, the median over the store's finished runs, keyed by the levels of
+    :func:`~reprolib.experiments.execute.rate_keys`: the run's configuration (method and overrides) on its
+    preset, the method on the preset, the method, and its setting (``model-free``/``model-based``: the fallback
+    for an unmeasured method).
+
+    The finer levels matter: a MATD3 run on the coupled preset costs about twice one on ``paper`` (a larger
+    critic input), and a Fig. 9 sweep cell with more branches or longer rollouts more than the default.
 
     A run's seconds are its training plus its held-out evaluation phase (``timing.evaluation_seconds``); for
     a stale run (older code) only its training counts, plus the median evaluation phase of the current
     code's finished runs of the same profile and code kind, else (learners) ``evaluation[profile]`` (seconds,
     e.g. :func:`bench_evaluation`), else nothing.
     """
-    from .. import methods
-
     seen: dict = {}
     states = {s: store.state(s) for s in _distinct(labels)}
     evals: dict = {}  # (code kind, profile) -> evaluation seconds of the current code's runs
@@ -151,8 +154,8 @@ def measured_rates(labels: dict, store: RunStore, evaluation: dict | None = None
                 secs += timing.get("evaluation_seconds", 0.0) if state == "done" else \
                     evals.get((code_kind(s.method), s.profile), 0.0)
                 rate = secs / meta["key"]["profile"]["episodes"]
-                seen.setdefault((s.method, s.profile), {})[s] = rate
-                seen.setdefault((methods.get(s.method).setting, s.profile), {})[s] = rate
+                for key in rate_keys(s):
+                    seen.setdefault(key, {})[s] = rate
     return {k: statistics.median(v.values()) for k, v in seen.items()}
 
 
@@ -327,13 +330,16 @@ def main(args) -> int:
             for n in todo_l:
                 print(f"  {n}")
         unknown = len(todo) - len(known)
+        levels = Counter(rate_level(s, rates) for s in todo if source[s] == "store")
         n_src = Counter(v for v in source.values() if v)
         print(f"{len(todo)} distinct runs to compute; estimated {_fmt_h(sum(known))} on one core, "
               f"{_fmt_h(sum(known) / args.jobs)} with --jobs {args.jobs} (ideal scaling)"
               + (f" (+{unknown} runs without a rate: no finished run of the same setting and profile"
                  + ("" if args.bench else "; --bench measures one for learned methods") + ")" if unknown else "")
               + f"; rates of {n_src.get('store', 0)} runs: median s/episode (training + held-out evaluation) of the "
-              "store's finished runs of the same method, else of the same setting (model-free / model-based), measured "
+              "store's finished runs of the finest match (runs per match: "
+              + ", ".join(f"{levels.get(lv, 0)} same {lv}" for lv in RATE_LEVELS)
+              + "; setting: model-free / model-based), measured "
               f"under whatever load the machine had; of {n_src.get('bench', 0)} runs: `reprolib bench train`'s "
               "projection of a short run of the method (records, checkpoints and the held-out evaluation included; "
               f"cached in {_bench_cache(store)})"

@@ -340,10 +340,34 @@ def _wait(pending: set, timeout: float, dask: bool) -> tuple[set, set]:
     return set(d), set(nd)
 
 
-def estimate_seconds(spec: RunSpec, rates: dict) -> float | None:
-    """Expected training time of ``spec`` from ``rates`` (``(method or setting, profile) -> s/episode``; see
-    :func:`~reprolib.experiments.command.measured_rates`), None if neither is known."""
+#: Names of the levels of :func:`rate_keys`, finest first (``reprolib runs plan`` counts the runs per level).
+RATE_LEVELS = ("configuration and preset", "method and preset", "method", "setting")
+
+
+def rate_keys(spec: RunSpec) -> tuple:
+    """The keys of ``spec``'s rate in :func:`~reprolib.experiments.command.measured_rates`, finest first (one per
+    :data:`RATE_LEVELS`): its method with its overrides on its preset, the method on the preset, the method,
+    and the method's setting, each with the profile."""
     from .. import methods
 
-    r = rates.get((spec.method, spec.profile), rates.get((methods.get(spec.method).setting, spec.profile)))
-    return None if r is None or math.isnan(r) else r * resolved_profile(spec).episodes
+    return ((spec.method, spec.method_overrides, spec.profile_overrides, spec.scenario, spec.profile),
+            (spec.method, spec.scenario, spec.profile), (spec.method, spec.profile),
+            (methods.get(spec.method).setting, spec.profile))
+
+
+def rate_level(spec: RunSpec, rates: dict) -> str | None:
+    """The finest of :data:`RATE_LEVELS` at which ``rates`` has a rate for ``spec`` (None if at none)."""
+    for level, key in zip(RATE_LEVELS, rate_keys(spec)):
+        r = rates.get(key)
+        if r is not None and not math.isnan(r):
+            return level
+    return None
+
+
+def estimate_seconds(spec: RunSpec, rates: dict) -> float | None:
+    """Expected training time of ``spec`` from ``rates`` (s/episode keyed by :func:`rate_keys`; see
+    :func:`~reprolib.experiments.command.measured_rates`) at the finest level known, None if none is."""
+    level = rate_level(spec, rates)
+    if level is None:
+        return None
+    return rates[rate_keys(spec)[RATE_LEVELS.index(level)]] * resolved_profile(spec).episodes
