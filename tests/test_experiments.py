@@ -331,6 +331,23 @@ def test_rates_are_taken_at_the_finest_level_the_store_has(tmp_path, capsys):
     assert rates[("ours-mb", "smoke")] == pytest.approx(20.0 / eps)
 
 
+def test_status_sums_the_core_time_the_runs_took(tmp_path, capsys):
+    from reprolib.experiments.command import spent_seconds
+
+    store = RunStore(tmp_path)
+    learner, solver, missing = (RunSpec.make(m, 0, profile="smoke") for m in ("ours-mb", "sca", "dppo"))
+    for spec, timing in ((learner, {"seconds": 100.0, "call_seconds": 90.0, "evaluation_seconds": 20.0}),
+                         (solver, {"call_seconds": 30.0, "solver_seconds": 29.0, "evaluation_seconds": 10.0})):
+        _publish(store, spec)
+        meta = json.loads((store.path(spec) / "run.json").read_text())
+        meta["timing"] = timing
+        (store.path(spec) / "run.json").write_text(json.dumps(meta))
+    # the learner's training over its calls plus evaluation; the solver's call (its plan inside) plus evaluation
+    assert spent_seconds({"x": [learner, solver, missing]}, store) == (2, pytest.approx(160.0))
+    assert main(["runs", "status", "--profile", "smoke", "--scenario", "paper", "--store", str(tmp_path)]) == 0
+    assert "the 2 done and stale runs took 0.04 h of one core" in capsys.readouterr().out
+
+
 def test_plan_counts_a_shared_solver_plan_once(tmp_path, capsys):
     from reprolib.experiments.command import plan_estimates
 

@@ -159,6 +159,21 @@ def measured_rates(labels: dict, store: RunStore, evaluation: dict | None = None
     return {k: statistics.median(v.values()) for k, v in seen.items()}
 
 
+def spent_seconds(labels: dict, store: RunStore) -> tuple[int, float]:
+    """``(runs, seconds)``: how many of ``labels``' distinct runs are in the store (done or stale) and the core
+    seconds they took by their own ``timing``: a learner's training over all its resumed calls (``seconds``), a
+    solver's call (``call_seconds``, its plan included where it computed it), plus the held-out evaluation. A
+    revalidated run counts its first computation."""
+    n, total = 0, 0.0
+    for s in _distinct(labels):
+        if store.state(s) not in ("done", "stale"):
+            continue
+        t = store.meta(s).get("timing", {})
+        n += 1
+        total += (t.get("seconds") or t.get("call_seconds", 0.0)) + t.get("evaluation_seconds", 0.0)
+    return n, total
+
+
 def solver_seconds(labels: dict, store: RunStore) -> dict:
     """Seconds a solver's plan took, the median over the store's finished runs that computed one, keyed by
     ``(method, profile)`` (the runs that reused a plan took none)."""
@@ -291,6 +306,10 @@ def main(args) -> int:
                     done = _checkpointed_episodes(store, s)
                     print(f"{state}: {s.name()} - " + (f"{done} of {resolved_profile(s).episodes} episodes at its last "
                           "checkpoint" if done is not None else "no checkpoint yet"))
+            n_spent, spent = spent_seconds(labels, store)
+            if n_spent:
+                print(f"the {n_spent} done and stale runs took {_fmt_h(spent)} of one core (their own timing: training or "
+                      f"solving, and the held-out evaluation; about {_fmt_h(spent / 2)} of wall time with --jobs 2)")
             rv = sum(store.state(s) == "done" and _revalidated(s, store) for s in _distinct(labels))
             if rv:
                 print(f"{rv} of the done runs were computed by earlier code and accepted by `reprolib runs revalidate` "
