@@ -200,6 +200,7 @@ def test_report_names_every_claim_its_notebook_and_verdict(tmp_path):
     assert report.label_notebook("fig:convergence") == "10_convergence.ipynb"
     assert report.label_notebook("tab:sota") == "12_sota_table.ipynb"
     assert "| paper | " in text and "not checkable" in text
+    assert "Compute, `smoke` profile: 0 of the grid's" in text and "they took 0.0 core-hours" in text  # empty store
     assert [report._count(v) for v in (5.0, 5, "", 2.5)] == ["5", "5", "", "2.5"]  # seeds of a column with blanks
 
 

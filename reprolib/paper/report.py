@@ -128,6 +128,26 @@ def _finished_section(profile: str, store=None) -> list[str]:
     return out + [""]
 
 
+def _compute_lines(store, profile: str) -> list[str]:
+    """Per results profile of ``profile``: how many of the grid's runs are in the store and the core hours they took
+    (:func:`reprolib.experiments.command.spent_seconds`)."""
+    from ..experiments import RunStore
+    from ..experiments.command import spent_seconds
+    from ..experiments.grid import SCENARIOS, make_grid
+    from . import section5 as s5
+
+    st = store if isinstance(store, RunStore) else RunStore(store)
+    out = []
+    for p in s5.RESULTS_PROFILES[profile]:
+        grid = make_grid(p, SCENARIOS, None)
+        total = len({st.path(s) for v in grid.values() for s in v})
+        n, secs = spent_seconds(grid, st)
+        out.append(f"Compute, `{p}` profile: {n} of the grid's {total} distinct runs are in the store (done or stale); "
+                   f"they took {secs / 3600:.1f} core-hours by their own timing (training or solving, and the held-out "
+                   f"evaluation). `reprolib runs plan --profile {p}` estimates the rest.")
+    return out + [""]
+
+
 def _fmt(x) -> str:
     return "" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.4g}"
 
@@ -169,6 +189,7 @@ def render(vt: pd.DataFrame, profile: str, store=None) -> str:
                    f"{_count(r.get('seeds', ''))} | {r.get('train_seconds', '')} | {r.get('not_available', '')} | "
                    + (f"{r['progress']} (`reprolib runs status`) |" if r.get("progress") else
                       f"`{r.get('directory', '')}`: {r.get('hashes', '')} |"))
+    out += ["", *_compute_lines(store, profile)]
     if profile == "paper":
         out += _finished_section("paper", store)
     out += ["", "## Verdicts", "", "Counts per preset:", "", "| preset | " + " | ".join(counts.columns) + " |",
