@@ -233,8 +233,31 @@ def test_held_out_rows_depend_only_on_the_episode_reset_seed():
     assert [(r["episode"], r["env_seed"]) for r in rows] == [(0, 11), (1, 12)]
     assert rows[0]["ee_bits_per_j"] != rows[1]["ee_bits_per_j"]
     # the same episode of a core built with another seed (as the learners' PettingZoo evaluation env is)
-    other = model.score_env(scn, plan, 12345, 12).summary()
+    other = model.score_env(scn, plan, 12345, 12)[1].summary()
     assert other["ee_bits_per_joule"] == rows[1]["ee_bits_per_j"]
+
+
+@pytest.mark.parametrize("admission", ["cap", "cap-relay", "none"])
+def test_plans_on_fading_are_scored_under_the_environments_admission_rule(admission):
+    """A plan that offloads more than a UAV can serve: admitted as the env admits, nothing is left to drop."""
+    scn = _small().replace(admission=admission)
+    ref = objective.reference_plan(scn)
+    greedy = ref.replace(tau_o=ref.tau_o * 1.9)  # more than the CPU and the relay of the next slot take
+    fading = model.env_fading(scn, 0, 12)
+    raw = model.score(scn, greedy, fading())
+    plan, res = model.score_env(scn, greedy, 0, 12)
+    served = scn.cpu_uav * scn.slot_duration / scn.cycles_per_bit_uav + (
+        np.concatenate([raw.l_r_capacity.sum(-1)[:-1], np.zeros((1, scn.num_uavs))]) if admission == "cap-relay" else 0.0)
+    over = raw.l_o.sum(-1) > served * (1 + 1e-12)
+    assert raw.dropped[:-1].sum() > 0  # the test plan does overload the UAVs
+    if admission == "none":
+        assert plan is greedy and res.ee == raw.ee
+        return
+    assert over.any() and (~over).any()
+    np.testing.assert_allclose(res.l_o.sum(-1)[over], np.broadcast_to(served, over.shape)[over], rtol=1e-12)
+    np.testing.assert_array_equal(plan.tau_o[~over], greedy.tau_o[~over])  # what fits is left alone
+    if admission == "cap":  # what a UAV receives its CPU computes in the next slot: C13 drops nothing
+        assert res.dropped[:-1].sum() <= 1e-6 * raw.dropped[:-1].sum()
 
 
 def test_registry_runs_the_solvers():

@@ -135,6 +135,25 @@ def test_learner_runs_stay_current_when_only_the_competitors_change(tmp_path):
         {"ours-mb": "learner", "cppo": "learner", "no-kh": "learner", "sca": "other", "dinkelbach-bcd": "other"}
 
 
+def test_matd3_runs_stay_current_when_only_the_solvers_change(tmp_path):
+    copy = _copy_package(tmp_path)
+    base = {k: store_mod.code_version(k, copy) for k in store_mod.KIND_EXCLUDE}
+    assert len(set(base.values())) == 3
+    for rel in store_mod.SOLVER_MODULES:  # every module left out exists (a rename would silently hash nothing less)
+        assert (copy / rel).is_file(), rel
+    f = copy / "competitors" / "model.py"
+    f.write_text(f.read_text() + "\nEXTRA = 1\n")
+    assert store_mod.code_version("off-policy", copy) == base["off-policy"]
+    assert store_mod.code_version("other", copy) != base["other"]
+    f = copy / "competitors" / "td3.py"
+    f.write_text(f.read_text() + "\nEXTRA = 1\n")
+    assert store_mod.code_version("off-policy", copy) != base["off-policy"]
+    assert store_mod.code_version("learner", copy) == base["learner"]
+    # learners/model.py shares a file name with competitors/model.py: it stays hashed for MATD3
+    assert copy / "learners" / "model.py" in store_mod.hashed_modules(copy, "off-policy")
+    assert {m: store_mod.code_kind(m) for m in ("matd3", "drl-sca")} == {"matd3": "off-policy", "drl-sca": "other"}
+
+
 def _imports(path: Path, pkg: Path) -> set[str]:
     """Dotted names of the reprolib modules ``path`` imports (absolute and relative, at any depth)."""
     here = ("reprolib", *path.relative_to(pkg).with_suffix("").parts)[:-1]  # the importing package
@@ -154,7 +173,7 @@ def test_no_hashed_module_imports_what_its_kind_leaves_out():
     pkg = Path(store_mod.__file__).resolve().parents[1]
     assert "reprolib.learners.train" in _imports(pkg / "competitors" / "runner.py", pkg)  # the parser sees imports
     for kind, extra in store_mod.KIND_EXCLUDE.items():
-        left_out = [f"reprolib.{m.removesuffix('.py')}" for m in ("plotting.py", *extra)]
+        left_out = [f"reprolib.{m.removesuffix('.py').replace('/', '.')}" for m in ("plotting.py", *extra)]
         for path in store_mod.hashed_modules(pkg, kind):
             bad = [m for m in _imports(path, pkg) for x in left_out if m == x or m.startswith(x + ".")]
             assert not bad, f"{path.relative_to(pkg)} (hashed for {kind} runs) imports {bad}"

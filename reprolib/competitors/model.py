@@ -13,7 +13,8 @@ Every plan is scored by the one scorer, :func:`reprolib.system.objective.evaluat
   C1-C16 check of the final plan uses);
 * :func:`score_env` - on the environment's own stochastic channels: the fading an evaluation episode of
   :class:`reprolib.env.core.UavMecCore` draws for the same evaluation seed the learners use
-  (``reprolib.learners.train``), replayed through :func:`reprolib.env.record.replay_generator`.
+  (``reprolib.learners.train``), replayed through :func:`reprolib.env.record.replay_generator`, under the
+  environment's admission rule (:func:`admitted`), so that a plan is scored as the learners' actions are.
 """
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ import numpy as np
 from ..scenario import Scenario
 from ..system import beamforming, channels, geometry, objective, offloading
 
-__all__ = ["LOS_K_DB", "model_scenario", "score", "score_model", "score_env", "env_fading", "offload_gains",
+__all__ = ["LOS_K_DB", "model_scenario", "score", "score_model", "score_env", "env_fading", "admitted", "offload_gains",
            "model_channels", "relay_snr", "ue_points", "feasible", "violations"]
 
 #: K-factor [dB] standing for "pure LoS" in :func:`model_scenario` (NLoS weight ~ 1e-15 of the LoS one).
@@ -48,11 +49,12 @@ def score_model(scn: Scenario, plan: objective.Plan) -> objective.PlanResult:
 
 
 def env_fading(scn: Scenario, core_seed: int, episode_seed: int):
-    """The fading of one evaluation episode of the environment, as a generator for :func:`score`.
+    """The fading of one evaluation episode of the environment: a function returning a new generator for
+    :func:`score` on each call (each replays the same draws).
 
     Builds a single-copy :class:`~reprolib.env.core.UavMecCore` with ``seed=core_seed``, runs one episode
     reset with ``episode_seed`` (zero actions: the draws depend only on shapes, not on where the UAVs fly)
-    and returns the recorded draws (:func:`reprolib.env.record.replay_generator`).
+    and records the draws (:func:`reprolib.env.record.replay_generator`).
     """
     from ..env.core import UavMecCore
     from ..env.record import episode, replay_generator
@@ -60,12 +62,39 @@ def env_fading(scn: Scenario, core_seed: int, episode_seed: int):
     core = UavMecCore(scenario=scn, batch=1, seed=core_seed)
     rec = episode(core, lambda obs: np.zeros((1, core.num_agents, core.act_dim)), seed=episode_seed,
                   record_draws=True)
-    return replay_generator(rec)
+    return lambda: replay_generator(rec)
 
 
-def score_env(scn: Scenario, plan: objective.Plan, core_seed: int, episode_seed: int) -> objective.PlanResult:
-    """Score ``plan`` on the environment's stochastic channels of one evaluation episode (:func:`env_fading`)."""
-    return score(scn, plan, env_fading(scn, core_seed, episode_seed))
+def admitted(scn: Scenario, plan: objective.Plan, result: objective.PlanResult) -> objective.Plan:
+    """``plan`` with the environment's admission rule (``Scenario.admission``) applied on ``result``'s channels.
+
+    As :class:`reprolib.env.core.UavMecCore` does in every slot (:func:`reprolib.env.mapping.admission_cap`):
+    a UAV's offloading durations of slot n are scaled down so that it receives at most what its CPU computes
+    in one slot, ``F_u delta_t / c_u`` (``cap``), plus with ``cap-relay`` the slot's relay capacity (none in
+    the last slot, C9). The caps do not depend on ``tau^o``, so one pass gives the env's rule exactly.
+    Without it, bits that C13 cannot serve are dropped and, with ``Scenario.ee_bits = "offloaded"``, still
+    counted in the EE (paper/investigations/solvers-on-coupled.md).
+    """
+    from ..env.mapping import admission_cap
+
+    if scn.admission == "none":
+        return plan
+    cap = np.full(plan.tau_o.shape[:-1] + (1,), scn.cpu_uav * scn.slot_duration / scn.cycles_per_bit_uav)
+    if scn.admission == "cap-relay":
+        relay = result.l_r_capacity.sum(axis=-1, keepdims=True)
+        relay[..., -1, :, :] = 0.0
+        cap = cap + relay
+    tau_o, _ = admission_cap(plan.tau_o, result.l_o, cap)
+    return plan.replace(tau_o=tau_o)
+
+
+def score_env(scn: Scenario, plan: objective.Plan, core_seed: int,
+              episode_seed: int) -> tuple[objective.Plan, objective.PlanResult]:
+    """``(plan as admitted, its result)`` on the environment's stochastic channels of one evaluation episode
+    (:func:`env_fading`), under the environment's admission rule (:func:`admitted`)."""
+    fading = env_fading(scn, core_seed, episode_seed)
+    plan = admitted(scn, plan, score(scn, plan, fading()))
+    return plan, score(scn, plan, fading())
 
 
 def violations(scn: Scenario, plan: objective.Plan, result: objective.PlanResult) -> dict:

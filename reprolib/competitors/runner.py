@@ -62,7 +62,7 @@ def evaluation_rows(scn: Scenario, plan: objective.Plan, seed: int) -> list[dict
     episode for ``seed`` (core seed ``seed_int(seed, 11)``, episode seed ``seed_int(seed, 2000)``, as in
     :func:`reprolib.learners.train.train`)."""
     return [_score_row(scn, plan, model.score_model(scn, plan), channels="model", seed=seed),
-            _score_row(scn, plan, model.score_env(scn, plan, seed_int(seed, 11), seed_int(seed, 2000)),
+            _score_row(scn, *model.score_env(scn, plan, seed_int(seed, 11), seed_int(seed, 2000)),
                        channels="env", seed=seed)]
 
 
@@ -70,7 +70,7 @@ def held_out_rows(scn: Scenario, plan: objective.Plan, env_seeds) -> list[dict]:
     """The plan on the environment's stochastic channels of the episodes reset with ``env_seeds``: the
     held-out evaluation episodes of :func:`reprolib.learners.policy.evaluate` for the same seeds (the
     fading of an episode depends only on its reset seed), one row per episode."""
-    return [_score_row(scn, plan, model.score_env(scn, plan, 0, s), episode=k, env_seed=s)
+    return [_score_row(scn, *model.score_env(scn, plan, 0, s), episode=k, env_seed=s)
             for k, s in enumerate(env_seeds)]
 
 

@@ -26,9 +26,10 @@ and got every record file back byte for byte; the store root's :data:`EQUIVALENC
 (profile, method, old version, new version) and its evidence, and the method's runs of the old version count as
 done (:meth:`RunStore.is_current`; :mod:`reprolib.experiments.revalidate`). ``code_version`` hashes the syntax trees, without docstrings, of the modules that determine a run's
 numbers (:data:`CODE_EXCLUDE` lists the ones that determine none), so documentation edits keep runs current.
-The set depends on the kind of run (:func:`code_kind`): a learner run does not hash the solver competitors
-(:data:`KIND_EXCLUDE`), so a change to ``reprolib/competitors/`` leaves the learner runs current; any other
-run hashes everything not in :data:`CODE_EXCLUDE`. Tests check that no hashed module imports an excluded one.
+The set depends on the kind of run (:func:`code_kind`, :data:`KIND_EXCLUDE`): a learner run does not hash
+``reprolib/competitors/``, so a change there leaves the learner runs current; a MATD3 run does not hash the
+solvers' modules (:data:`SOLVER_MODULES`); any other run hashes everything not in :data:`CODE_EXCLUDE`. Tests
+check that no hashed module imports an excluded one.
 
 A solver (registry setting ``solver``: deterministic, the seed only picks its evaluation episodes) computes
 one plan for all seeds: :func:`plan_key` is the run key without seed and evaluation episodes, plus the code
@@ -58,7 +59,8 @@ from ..provenance import DEFAULT_PACKAGES, atomic_write_bytes, git_state, packag
 from ..validation import ConfigError
 from .grid import RunSpec
 
-__all__ = ["SCHEMA", "TABLES", "EVAL_EPISODES", "eval_episodes", "SLOT_COLUMNS", "CODE_EXCLUDE", "KIND_EXCLUDE",
+__all__ = ["SCHEMA", "TABLES", "EVAL_EPISODES", "eval_episodes", "SLOT_COLUMNS", "CODE_EXCLUDE", "KIND_EXCLUDE", "SOLVER_MODULES",
+           "OFF_POLICY_RUNNERS",
            "RunStore", "run_key", "run_hash", "plan_key", "plan_hash", "shares_plan", "Busy", "PlanBusy",
            "code_version", "code_kind", "spec_code_version", "hashed_modules", "default_root", "records_bytes",
            "COMMITTED_PROFILES", "FLOAT_FORMAT", "EQUIVALENCE_FILE", "equivalences", "equivalent"]
@@ -89,8 +91,14 @@ COMMITTED_PROFILES = ("smoke", "quick", "paper")
 #: Modules (relative to the package) that do not change any run's numbers.
 CODE_EXCLUDE = ("experiments", "paper", "theory", "cli.py", "figures.py", "plotting.py", "reproduce.py",
                 "provenance.py", "bench.py", "__main__.py")
-#: Kinds of run (:func:`code_kind`) -> further modules they do not depend on.
-KIND_EXCLUDE = {"learner": ("competitors",), "other": ()}
+#: The solver competitors' own modules (paths relative to the package): a MATD3 run executes none of them.
+SOLVER_MODULES = tuple(f"competitors/{m}.py" for m in ("bcd", "blocks", "bounds", "dinkelbach", "drl_sca", "model",
+                                                        "runner", "sca"))
+#: Kinds of run (:func:`code_kind`) -> further modules (folders, file names or package-relative paths) they do
+#: not depend on. ``off-policy`` (MATD3) leaves the solvers out, so a solver fix does not make its runs stale.
+KIND_EXCLUDE = {"learner": ("competitors",), "off-policy": SOLVER_MODULES, "other": ()}
+#: Registry runners (:attr:`reprolib.methods.Method.runner`) whose runs are of kind ``off-policy``.
+OFF_POLICY_RUNNERS = ("reprolib.competitors.matd3:train",)
 
 
 #: File in a store root listing code versions accepted as equivalent by ``reprolib runs revalidate``.
@@ -126,11 +134,15 @@ def default_root(profile: str) -> Path:
 
 
 def code_kind(method: str) -> str:
-    """``"learner"`` for a method trained by the learners' ``train``, ``"other"`` (solvers, own runners)."""
+    """``"learner"`` for a method trained by the learners' ``train``, ``"off-policy"`` for MATD3
+    (:data:`OFF_POLICY_RUNNERS`), ``"other"`` for the rest (solvers, DRL-SCA: its per-slot solver uses the
+    solvers' modules)."""
     from .. import methods
 
     m = methods.get(method)
-    return "learner" if m.learned and m.runner == methods.Method.runner else "other"
+    if m.learned and m.runner == methods.Method.runner:
+        return "learner"
+    return "off-policy" if m.runner in OFF_POLICY_RUNNERS else "other"
 
 
 def code_version(kind: str = "other", package: str | os.PathLike | None = None) -> str:
@@ -156,7 +168,7 @@ def hashed_modules(pkg: Path, kind: str) -> list[Path]:
     """The ``.py`` files under ``pkg`` that :func:`code_version` hashes for ``kind``, sorted."""
     skip = CODE_EXCLUDE + KIND_EXCLUDE[kind]
     return [p for p in sorted(pkg.rglob("*.py"))
-            if not (p.relative_to(pkg).parts[0] in skip or p.name in skip)]
+            if not (p.relative_to(pkg).parts[0] in skip or p.name in skip or p.relative_to(pkg).as_posix() in skip)]
 
 
 def _code_version(pkg: Path, kind: str) -> str:
