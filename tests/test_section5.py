@@ -167,6 +167,18 @@ def test_results_profile_falls_back_from_paper_to_quick(tmp_path):
         s5.results_profile("tab:ablation", "huge", "paper", store)
 
 
+def test_results_profile_of_some_methods_needs_only_their_runs(tmp_path):
+    store = RunStore(tmp_path)
+    for s in specs("tab:sota", "quick", "paper"):
+        if s.method == "sca":
+            _fake_done(store, s)
+    assert s5.results_profile("tab:sota", "paper", "paper", store, methods=["sca"]) == "quick"
+    with pytest.raises(ConfigError, match="no complete set of runs for tab:sota"):
+        s5.results_profile("tab:sota", "paper", "paper", store)  # the whole label is not complete
+    with pytest.raises(ConfigError, match="no complete set of runs of matd3 for tab:sota"):
+        s5.results_profile("tab:sota", "paper", "paper", store, methods=["matd3"])
+
+
 def test_evaluation_metrics_learners_and_solvers():
     ev = pd.DataFrame([
         {"run": "r1", "method": "ours-mb", "seed": 0, "scenario": "paper", "policy_episode": 50, "episode": 0,

@@ -60,17 +60,19 @@ class Loaded:
         return f"{self.profile}-profile runs, {self.scenario} preset, {self.runs} runs, seeds {seeds}{na}"
 
 
-def _implemented(label: str, profile: str, scenario: str) -> tuple[list[str], list[str]]:
+def _implemented(label: str, profile: str, scenario: str, only=None) -> tuple[list[str], list[str]]:
+    """``(implemented, not implemented)`` method ids of ``label``'s runs (of the ids ``only``, if given)."""
     from .. import methods
     from ..experiments.grid import specs
 
-    ids = list(dict.fromkeys(s.method for s in specs(label, profile, scenario)))
+    ids = [m for m in dict.fromkeys(s.method for s in specs(label, profile, scenario)) if only is None or m in only]
     have = [m for m in ids if methods.get(m).implemented]
     return have, [m for m in ids if m not in have]
 
 
-def results_profile(label: str, profile: str, scenario: str, store=None) -> str:
-    """The results profile a notebook run of ``profile`` reads for ``label`` (:data:`RESULTS_PROFILES`).
+def results_profile(label: str, profile: str, scenario: str, store=None, methods=None) -> str:
+    """The results profile a notebook run of ``profile`` reads for ``label`` (:data:`RESULTS_PROFILES`): the
+    first with every (implemented) run of the label, or of its ``methods`` only.
 
     Raises
     ------
@@ -85,21 +87,24 @@ def results_profile(label: str, profile: str, scenario: str, store=None) -> str:
         raise ConfigError(f"profile = {profile!r} is invalid: must be one of {', '.join(RESULTS_PROFILES)}")
     st = store if isinstance(store, RunStore) else RunStore(store)
     for rp in RESULTS_PROFILES[profile]:
-        have, _ = _implemented(label, rp, scenario)
+        have, _ = _implemented(label, rp, scenario, methods)
         todo = [s for s in specs(label, rp, scenario) if s.method in have]
         if all(st.state(s) in ("done", "stale") for s in todo):
             return rp
     cmds = " or ".join(command_for(label, rp, scenario) for rp in RESULTS_PROFILES[profile])
-    raise MissingRunsError(f"no complete set of runs for {label} ({scenario}) among the profiles "
+    which = f" of {', '.join(methods)}" if methods else ""
+    raise MissingRunsError(f"no complete set of runs{which} for {label} ({scenario}) among the profiles "
                            f"{', '.join(RESULTS_PROFILES[profile])}; compute them with {cmds}")
 
 
-def load(label: str, table: str, profile: str, scenario: str, store=None, stale: str = "warn") -> Loaded:
-    """Every implemented run of ``label`` from the results profile of ``profile`` (:func:`results_profile`)."""
+def load(label: str, table: str, profile: str, scenario: str, store=None, stale: str = "warn",
+         methods=None) -> Loaded:
+    """Every implemented run of ``label`` (of its ``methods`` only, if given) from the results profile of
+    ``profile`` (:func:`results_profile`)."""
     from ..experiments import load as _load
 
-    rp = results_profile(label, profile, scenario, store)
-    have, missing = _implemented(label, rp, scenario)
+    rp = results_profile(label, profile, scenario, store, methods)
+    have, missing = _implemented(label, rp, scenario, methods)
     df = _load(label, table, profile=rp, scenario=scenario, methods=have, store=store, stale=stale)
     return Loaded(df, label, rp, scenario, missing, int(df["run"].nunique()) if len(df) else 0)
 
@@ -460,13 +465,11 @@ def final_policy_episodes(label: str, profile: str, scenario: str, store=None, m
     from ..experiments.store import TABLES
 
     if "evaluations" in TABLES:
-        L = load(label, "evaluations", profile, scenario, store)
+        L = load(label, "evaluations", profile, scenario, store, methods=methods)
         df = evaluation_metrics(L.frame)
     else:
-        L = load(label, "slots", profile, scenario, store)
+        L = load(label, "slots", profile, scenario, store, methods=methods)
         df = final_episodes(L.frame)
-    if methods is not None:
-        df = df[df["method"].isin(methods)]
     return df[["method", "seed", "episode", "scenario", "throughput", "data_rate", "energy", "ee"]], L
 
 
