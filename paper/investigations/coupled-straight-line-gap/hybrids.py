@@ -6,7 +6,9 @@ in-training evaluation episode of the final policy (slots.csv.gz, episode 1999).
 trajectory in the environment (PD tracking, the HeuristicPolicy's gains) with the SL's RIS phases and time
 shares, so the trajectory decision is swapped in on its own; every score is the core's own reward.
 
-    python paper/investigations/coupled-straight-line-gap/hybrids.py [EPISODES]
+    python paper/investigations/coupled-straight-line-gap/hybrids.py [EPISODES [RUN_DIR]]
+
+RUN_DIR: a paper-profile coupled run of the store (default: the dppo seed-0 run this file was written for).
 
 Deterministic: the environment seeds are seed_int(0, EVAL_STREAM, k), k < EPISODES (the store's), the random
 policy's generator is seed_int(env_seed, 1) per copy (as reference_table).
@@ -191,4 +193,6 @@ def progression():
 
 
 if __name__ == "__main__":
+    if len(sys.argv) > 2:
+        RUN = pathlib.Path(sys.argv[2]).resolve()
     main(int(sys.argv[1]) if len(sys.argv) > 1 else 20)
