@@ -132,7 +132,7 @@ def _compute_lines(store, profile: str) -> list[str]:
     """Per results profile of ``profile``: how many of the grid's runs are in the store and the core hours they took
     (:func:`reprolib.experiments.command.spent_seconds`)."""
     from ..experiments import RunStore
-    from ..experiments.command import spent_seconds
+    from ..experiments.command import _distinct, spent_seconds
     from ..experiments.grid import SCENARIOS, make_grid
     from . import section5 as s5
 
@@ -140,7 +140,7 @@ def _compute_lines(store, profile: str) -> list[str]:
     out = []
     for p in s5.RESULTS_PROFILES[profile]:
         grid = make_grid(p, SCENARIOS, None)
-        total = len({st.path(s) for v in grid.values() for s in v})
+        total = len(_distinct(grid))
         n, secs = spent_seconds(grid, st)
         out.append(f"Compute, `{p}` profile: {n} of the grid's {total} distinct runs are in the store (done or stale); "
                    f"they took {secs / 3600:.1f} core-hours by their own timing (training or solving, and the held-out "
