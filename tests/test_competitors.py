@@ -13,7 +13,7 @@ from reprolib import methods
 from reprolib.competitors import SolverConfig, bcd, blocks, bounds, model, runner, sca
 from reprolib.competitors.dinkelbach import dinkelbach
 from reprolib.scenario import Scenario
-from reprolib.system import kinematics, objective
+from reprolib.system import channels, geometry, kinematics, objective, offloading
 from reprolib.validation import ConfigError
 
 
@@ -62,13 +62,59 @@ def test_numerator_minorizer_is_global_and_tight():
     assert np.allclose(bounds.numerator_minorizer(o_r, o_r, L), np.maximum(L, o_r))
 
 
-def test_model_snr_is_a_power_of_the_distance():
-    """The rate bounds assume gamma = g D^(-alpha/2) on the solver's model: g must not depend on q."""
+def test_los_model_snr_is_a_power_of_the_distance():
+    """The rate bounds assume gamma = g D^(-alpha/2): exact on the LoS-limit model (draws = 0) with MRC."""
     scn = _small()
     q, _, _ = kinematics.straight_line_plan(scn)
-    snr, d2 = model.offload_gains(scn, q)
+    snr, d2 = model.offload_gains(scn, q, draws=0)
     g = snr * d2 ** (scn.alpha_ue_uav / 2)
     assert np.allclose(g, g.flat[0], rtol=1e-9)
+
+
+@pytest.mark.parametrize("preset", ["paper", "coupled"])
+def test_model_rate_is_the_sample_mean_the_scorer_gives(preset):
+    """offload_snr's rate B log2(1 + gamma) is the mean over the model's draws of the rate the one scorer
+    computes on each draw (checked through the bits of a plan too small for C13 to cut), and it estimates
+    the expected rate: within 5 standard errors (of a mean of MODEL_DRAWS draws) of the mean over 400
+    independent draws of the same channel law, on every link."""
+    scn = Scenario.preset(preset).replace(num_uavs=2, num_ues=2, num_slots=12, uav_end=(80.0, 60.0, 20.0))
+    plan = objective.reference_plan(scn)
+    plan = plan.replace(tau_o=plan.tau_o * 1e-3)
+    snr, _ = model.offload_gains(scn, plan.q)
+    res = model.score_model(scn, plan)
+    assert np.allclose(res.l_o, plan.tau_o * scn.bandwidth * np.log2(1 + snr), rtol=1e-9)
+    w = geometry.ue_positions(scn, np.arange(1, scn.num_slots + 1))
+    ch = channels.sample_channels(model.model_scenario(scn, 1), np.broadcast_to(plan.q[1:], (400,) + plan.q[1:].shape),
+                                  w, np.random.default_rng(123))
+    rate = np.log2(1 + offloading.snr_uav(model.model_scenario(scn, 1), ch.h_uk, h_ju=ch.h_ju))
+    se = rate.std(axis=0) / np.sqrt(model.MODEL_DRAWS)
+    assert np.all(np.abs(np.log2(1 + snr) - rate.mean(axis=0)) <= 5 * se)
+    assert np.any(np.abs(np.log2(1 + snr) - rate.mean(axis=0)) > 0.01 * se)  # a sample mean, not the 400-draw one
+
+
+def test_sample_average_model_keeps_the_coupled_sinr():
+    """On the coupled preset (MMSE against the jammer) the LoS limit is far below the fading SINR, the
+    sample-average model is not (paper/investigations/solvers-on-coupled.md: 0.65 vs 33.6 dB median)."""
+    scn = Scenario.preset("coupled")
+    plan = objective.reference_plan(scn)
+    env = model.score_env(scn, plan, 0, 1)[1].snr_uav
+    db = lambda x: 10 * np.log10(np.median(x))  # noqa: E731
+    assert abs(db(model.offload_gains(scn, plan.q)[0]) - db(env)) < 1.0
+    assert db(model.offload_gains(scn, plan.q, draws=0)[0]) < db(env) - 20.0
+
+
+def test_mean_result_averages_bits_and_energy():
+    """The model's EE is mean counted bits / mean energy over the draws, and its bits are C13-feasible."""
+    scn = _small()
+    plan = objective.reference_plan(scn)
+    res = model.score_model(scn, plan)
+    batch = objective.Plan(**{f: np.repeat(np.asarray(getattr(plan, f))[None], 3, axis=0) if getattr(plan, f) is not None
+                              else None for f in ("q", "v", "a", "tau_o", "tau_r", "power", "refl", "phases", "l_comp", "l_loc")})
+    per = model.score(scn, batch, np.random.default_rng(5))
+    m = model.mean_result(per)
+    assert float(m.ee) == pytest.approx(float(np.mean(per.ee * per.total_energy) / np.mean(per.total_energy)), rel=1e-12)
+    assert np.allclose(m.l_o, per.l_o.mean(axis=0))
+    assert objective.check_constraints(scn, plan, res)["C13"] <= model.TOLERANCES["C13"]
 
 
 # ----------------------------------------------------------------------------- solvers
@@ -131,7 +177,7 @@ def test_time_share_block_matches_grid_search():
                            a=np.broadcast_to(p.a, (b,) + p.a.shape), tau_o=tau_o, tau_r=tau_r,
                            power=np.broadcast_to(p.power, (b,) + p.power.shape),
                            refl=np.broadcast_to(p.refl, (b,) + p.refl.shape))
-    res = model.score(model.model_scenario(scn), batch, np.random.default_rng(0))
+    res = model.score_model(scn, batch)
     viol = objective.check_constraints(scn, batch, res)
     ok = np.all([viol[c] <= model.TOLERANCES[c] for c in viol], axis=0)
     grid_best = float(res.ee[ok].max())
@@ -158,7 +204,7 @@ def _grid_two_slots(scn: Scenario, refl, step: float, centre=None, half=None):
     tau_o[:, 0] = dt
     plan = objective.Plan(q=q, v=v, a=a, tau_o=tau_o, tau_r=np.zeros_like(tau_o),
                           power=np.full_like(tau_o, scn.uav_power_max), refl=np.broadcast_to(refl, (b, 2, 2)))
-    res = model.score(model.model_scenario(scn), plan, np.random.default_rng(0))
+    res = model.score_model(scn, plan)
     viol = objective.check_constraints(scn, plan, res)
     ok = np.all([viol[c] <= model.TOLERANCES[c] for c in viol], axis=0)
     i = int(np.argmax(np.where(ok, res.ee, -np.inf)))
@@ -166,8 +212,12 @@ def _grid_two_slots(scn: Scenario, refl, step: float, centre=None, half=None):
 
 
 @pytest.mark.parametrize("method", ["sca", "dinkelbach-bcd"])
-def test_tiny_instance_within_one_percent_of_grid_search(method):
-    """U = K = 1, N = 2 (slot 1 offloads, slot 2 computes): the only freedom is A[0] and tau^o[1]."""
+def test_tiny_instance_within_one_percent_of_grid_search(method, monkeypatch):
+    """U = K = 1, N = 2 (slot 1 offloads, slot 2 computes): the only freedom is A[0] and tau^o[1].
+    On the LoS-limit model (MODEL_DRAWS = 0, solver and grid alike): the check is of the solver's
+    optimality on a given model, and the sample-average model would cost the three grids 16 evaluations
+    each (the time-share grid above runs on it)."""
+    monkeypatch.setattr(model, "MODEL_DRAWS", 0)
     scn = _tiny(2, slot_duration=4.0, cpu_uav=1e11)
     cfg = SolverConfig(max_outer=30, max_inner=3, trust_radius=10.0, tol=1e-7)
     state, _ = runner.SOLVER_METHODS[method].solve(scn, cfg)

@@ -22,7 +22,7 @@ def _resolve_switch(name: str) -> bool:
     for mod in ("reprolib", "reprolib.experiments", "reprolib.methods", "reprolib.profiles", "reprolib.env",
                 "reprolib.env.core", "reprolib.learners.methods",
                 "reprolib.learners.ppo", "reprolib.learners.algorithm", "reprolib.learners.train", "reprolib.theory",
-                "reprolib.competitors"):
+                "reprolib.competitors", "reprolib.competitors.model"):
         try:
             m = importlib.import_module(mod)
         except ImportError:

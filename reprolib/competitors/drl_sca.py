@@ -8,7 +8,8 @@ reprolib's re-implementation of the method family (not the authors' code; erratu
   the team reward ``sum_u r_u`` (Eq. (49)). Model-free: it never sees the channel model.
 * **inner, per slot** (:class:`SlotSolver`): given the acceleration, the solver predicts the slot's
   positions (the env's own kinematic projection, deterministic), takes the channel model of
-  :mod:`reprolib.competitors.model` (LoS, no fading) there, and sets
+  :mod:`reprolib.competitors.model` there (relay links at the LoS limit, offloading rates averaged over
+  the model's fixed fading draws), and sets
 
   - the RIS phases by minorise-maximise of ``sum_u ||hbar_u||^2`` from the last applied reflection
     (:func:`reprolib.competitors.blocks.ris_minorise`, unit modulus: C6, C7), proposed identically by
@@ -27,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..system import channels, geometry, kinematics, offloading
+from ..system import channels, geometry, kinematics
 from ..env.layout import encode_action
 from ..validation import ConfigError
 from . import blocks, model
@@ -112,7 +113,7 @@ class SlotSolver:
         w = np.broadcast_to(geometry.ue_positions(scn, n), (core.batch, scn.num_ues, 2))
         ch = channels.sample_channels(self.mscn, q1, w, np.random.default_rng(0))
         refl = blocks.ris_minorise(ch, core.refl, np.ones(q1.shape[:-1]), self.ris_iters)   # [B, M]
-        gamma = offloading.snr_uav(self.mscn, ch.h_uk, h_ju=ch.h_ju)                        # [B, U, K]
+        gamma = model.offload_snr(scn, q1, w)                                               # [B, U, K]
         snr_r = model.relay_snr(scn, ch, refl, np.full(q1.shape[:-1], self.power))          # [B, U]
         bw = scn.bandwidth * MBIT
         u, k = scn.num_uavs, scn.num_ues

@@ -1,16 +1,24 @@
 """What the solver competitors know about the channels, and how their plans are scored.
 
 The solvers (Qin's Dinkelbach-BCD, Song's SCA and the SCA half of Yang's DRL-SCA) optimise against the
-*true channel model* of Section II-D without fading: every Rician link at its LoS limit
-(``K -> infinity``), which keeps each link's mean power ``beta_0 d^-alpha`` (the Rician law has the same
-mean power for any K) and makes the problem deterministic. This is more than the learners get (they see
-fading samples through observations only) and is said next to every comparison (errata
-``sota-channel-knowledge``).
+*true channel model* of Section II-D, made deterministic (erratum ``sota-channel-knowledge``):
+
+* the relay links (UAV-AP, UAV-RIS-AP, jammer-RIS) at their LoS limit (``K -> infinity``), which keeps
+  each link's mean power ``beta_0 d^-alpha`` (the Rician law has the same mean power for any K);
+* the offloading links (UE-UAV and jammer-UAV, the two that enter the UAV's receive combiner) by a sample
+  average over :data:`MODEL_DRAWS` fixed fading draws (seed :data:`MODEL_SEED`, the same draws for every
+  plan, so the model is a smooth deterministic function of the plan). At the LoS limit an MMSE combiner
+  cannot null a jammer whose array response is close to the UE's, while on fading it nulls the jammer's
+  random direction: the LoS-limit SINR was ~33 dB below the environment's on the coupled preset
+  (paper/investigations/solvers-on-coupled.md). ``MODEL_DRAWS = 0`` restores the LoS limit everywhere.
+
+This is more than the learners get (they see fading samples through observations only) and is said next
+to every comparison.
 
 Every plan is scored by the one scorer, :func:`reprolib.system.objective.evaluate_plan`:
 
-* :func:`score_model` - on the solver's model (deterministic; what the iterations ascend and what the
-  C1-C16 check of the final plan uses);
+* :func:`score_model` - on the solver's model (what the iterations ascend and what the C1-C16 check of
+  the final plan uses): the mean over the model's draws, each with the bits C13 cannot serve not sent;
 * :func:`score_env` - on the environment's own stochastic channels: the fading an evaluation episode of
   :class:`reprolib.env.core.UavMecCore` draws for the same evaluation seed the learners use
   (``reprolib.learners.train``), replayed through :func:`reprolib.env.record.replay_generator`, under the
@@ -18,24 +26,64 @@ Every plan is scored by the one scorer, :func:`reprolib.system.objective.evaluat
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from ..scenario import Scenario
 from ..system import beamforming, channels, geometry, objective, offloading
 
-__all__ = ["LOS_K_DB", "model_scenario", "score", "score_model", "score_env", "env_fading", "admitted", "offload_gains",
+__all__ = ["LOS_K_DB", "MODEL_DRAWS", "MODEL_SEED", "model_scenario", "offload_snr", "mean_result", "score", "score_model", "score_env", "env_fading", "admitted", "offload_gains",
            "model_channels", "relay_snr", "ue_points", "feasible", "violations"]
 
 #: K-factor [dB] standing for "pure LoS" in :func:`model_scenario` (NLoS weight ~ 1e-15 of the LoS one).
 LOS_K_DB = 300.0
 
+#: Fading draws of the offloading links in the solvers' model (module docstring; 0: LoS limit everywhere).
+#: 8 draws: the sample-average rate of a link is then within ~3 % of its expectation at the K-factors of
+#: the presets (10 dB UE-UAV), and a model score costs 16 vectorised evaluations (two passes of 8).
+MODEL_DRAWS = 8
+#: Seed of the model's draws; fixed, and drawn apart from every evaluation episode's generator.
+MODEL_SEED = 20261217
+
 _K_FIELDS = ("k_ue_uav_db", "k_uav_ris_db", "k_ris_ap_db", "k_uav_ap_db", "k_jammer_ris_db",
              "k_jammer_uav_min_db", "k_jammer_uav_max_db")
+_OFFLOAD_K = ("k_ue_uav_db", "k_jammer_uav_min_db", "k_jammer_uav_max_db")
 
 
-def model_scenario(scn: Scenario) -> Scenario:
-    """``scn`` with every Rician K-factor at :data:`LOS_K_DB`: the deterministic channel model of the solvers."""
-    return scn.replace(**{f: LOS_K_DB for f in _K_FIELDS})
+def model_scenario(scn: Scenario, draws: int = 0) -> Scenario:
+    """``scn`` with the Rician K-factors at :data:`LOS_K_DB`: every link's (``draws = 0``) or, with
+    ``draws > 0``, the relay links' only (the offloading links keep their fading, averaged over draws)."""
+    keep = _OFFLOAD_K if draws else ()
+    return scn.replace(**{f: LOS_K_DB for f in _K_FIELDS if f not in keep})
+
+
+def _tile(x, draws: int):
+    return None if x is None else np.repeat(np.asarray(x)[None], draws, axis=0)
+
+
+def mean_result(res: objective.PlanResult) -> objective.PlanResult:
+    """The mean over the leading (draw) axis of a batch of results: the sample-average model's result.
+
+    Bits, energies, rates and SNRs are averaged (C13-C16 are linear in the bits, so a mean of results that
+    satisfy them satisfies them); EE is the ratio of the mean counted bits to the mean energy (the
+    Dinkelbach form ``R - lam E`` of the averages); complex fields (reflection, beams, proposals), which
+    depend on the relay links only and are the same in every draw, are the first draw's.
+    """
+    out = {}
+    for f in dataclasses.fields(res):
+        x = getattr(res, f.name)
+        if x is None:
+            out[f.name] = None
+        elif isinstance(x, dict):
+            out[f.name] = {k: np.mean(v, axis=0) for k, v in x.items()}
+        elif np.iscomplexobj(x):
+            out[f.name] = x[0]
+        else:
+            out[f.name] = np.mean(x, axis=0)
+    out["ee"] = np.mean(res.ee * res.total_energy, axis=0) / out["total_energy"]
+    out["eei"] = 1e3 / out["total_energy"]
+    return objective.PlanResult(**out)
 
 
 def score(scn: Scenario, plan: objective.Plan, rng) -> objective.PlanResult:
@@ -43,9 +91,32 @@ def score(scn: Scenario, plan: objective.Plan, rng) -> objective.PlanResult:
     return objective.evaluate_plan(scn, plan, rng)
 
 
-def score_model(scn: Scenario, plan: objective.Plan) -> objective.PlanResult:
-    """Score ``plan`` on the solver's deterministic model (:func:`model_scenario`)."""
-    return score(model_scenario(scn), plan, np.random.default_rng(0))
+def score_model(scn: Scenario, plan: objective.Plan, draws: int | None = None) -> objective.PlanResult:
+    """Score ``plan`` on the solver's deterministic model (module docstring).
+
+    ``draws`` (default :data:`MODEL_DRAWS`): with 0, one evaluation on the LoS-limit model
+    (:func:`model_scenario`), as scored; otherwise ``plan`` is scored on each of the model's fading draws
+    of the offloading links, where a draw's offloading is cut to what C13 lets the next slot process
+    (:func:`_c13_admitted`), and the results are averaged (:func:`mean_result`).
+    """
+    draws = MODEL_DRAWS if draws is None else draws
+    if not draws:
+        return score(model_scenario(scn), plan, np.random.default_rng(0))
+    mscn = model_scenario(scn, draws)
+    batch = objective.Plan(**{f.name: _tile(getattr(plan, f.name), draws) for f in dataclasses.fields(plan)})
+    batch = _c13_admitted(scn, batch, score(mscn, batch, np.random.default_rng(MODEL_SEED)))
+    return mean_result(score(mscn, batch, np.random.default_rng(MODEL_SEED)))
+
+
+def _c13_admitted(scn: Scenario, plan: objective.Plan, result: objective.PlanResult) -> objective.Plan:
+    """``plan`` with each link's offloading of slot n scaled down to the bits the scorer served of it in slot
+    n+1 on ``result``'s draw (forwarded within the relay capacity and C15, or computed within C14; nothing
+    in slot N, C9): the model's recourse on a draw whose rates exceed the plan's is not to send the bits C13
+    could not serve (the paper's C13, not the environment's ``Scenario.admission``, which :func:`score_env`
+    applies). Serving is monotone in the arrivals, so the rescored draw drops nothing."""
+    l_o = result.l_o
+    keep = np.where(l_o > 0, (l_o - result.dropped) / np.where(l_o > 0, l_o, 1.0), 1.0)
+    return plan.replace(tau_o=plan.tau_o * np.clip(keep, 0.0, 1.0))
 
 
 def env_fading(scn: Scenario, core_seed: int, episode_seed: int):
@@ -127,15 +198,36 @@ def model_channels(scn: Scenario, q) -> channels.Channels:
     return channels.sample_channels(model_scenario(scn), np.asarray(q)[1:], w, np.random.default_rng(0))
 
 
-def offload_gains(scn: Scenario, q) -> tuple[np.ndarray, np.ndarray]:
-    """Model SNR ``gamma_{u,k}[n]`` (MRC, Eq. (25)) and squared distances ``D`` [N, U, K] at ``q``.
+def offload_snr(scn: Scenario, q_slot, w_ue, draws: int | None = None) -> np.ndarray:
+    """Model SINR ``gamma_{u,k}`` after the receive combiner (Eq. (25)) at UAV positions ``q_slot``
+    [..., U, 3] and UE positions ``w_ue`` [..., K, 2]: shape [..., U, K].
 
-    ``gamma = g D^(-alpha_ue_uav / 2)``: the solvers recover ``g = gamma D^a`` per link for the bounds of
-    :mod:`reprolib.competitors.bounds` (with the ``physical`` interference model the jammer term is
-    frozen at the anchor, an approximation the acceptance test of each step covers).
+    With ``draws`` (default :data:`MODEL_DRAWS`) > 0 the *effective* SINR of the sample-average rate,
+    ``2^(mean_s log2(1 + gamma_s)) - 1`` over the model's draws: ``B log2(1 + gamma)`` is then the mean
+    rate :func:`score_model` gives a link (the same draws: same seed, same shapes as in
+    :func:`reprolib.system.objective.evaluate_plan`). With 0, the LoS-limit SNR.
     """
-    ch = model_channels(scn, q)
-    snr = offloading.snr_uav(model_scenario(scn), ch.h_uk, h_ju=ch.h_ju)
+    draws = MODEL_DRAWS if draws is None else draws
+    mscn = model_scenario(scn, draws)
+    q_slot = np.asarray(q_slot, float)
+    if not draws:
+        ch = channels.sample_channels(mscn, q_slot, w_ue, np.random.default_rng(0))
+        return offloading.snr_uav(mscn, ch.h_uk, h_ju=ch.h_ju)
+    ch = channels.sample_channels(mscn, _tile(q_slot, draws), w_ue, np.random.default_rng(MODEL_SEED))
+    rate = np.mean(np.log2(1.0 + offloading.snr_uav(mscn, ch.h_uk, h_ju=ch.h_ju)), axis=0)
+    return np.exp2(rate) - 1.0
+
+
+def offload_gains(scn: Scenario, q, draws: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Model SINR ``gamma_{u,k}[n]`` (:func:`offload_snr`) and squared distances ``D`` [N, U, K] at ``q``.
+
+    The bounds of :mod:`reprolib.competitors.bounds` take ``gamma = g D^(-alpha_ue_uav / 2)`` and recover
+    ``g = gamma D^a`` per link at the anchor. That form is exact on the LoS-limit model with MRC; with
+    fading draws, the angles in the array responses and the jammer seen through an MMSE combiner make it an
+    approximation, which the acceptance test of each step covers.
+    """
+    w = geometry.ue_positions(scn, np.arange(1, scn.num_slots + 1))
+    snr = offload_snr(scn, np.asarray(q)[1:], w, draws)
     d2 = np.sum((np.asarray(q)[1:, :, None, :] - ue_points(scn)[:, None, :, :]) ** 2, axis=-1)
     return snr, d2
 
