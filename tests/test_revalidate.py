@@ -61,6 +61,20 @@ def test_a_matching_sample_is_accepted_per_method_and_profile_and_a_mismatch_is_
     assert (st["done"], st["stale"], st["revalidated"]) == (1, 1, 1)
 
 
+def test_an_acceptance_holds_for_every_method_that_shares_the_run(tmp_path):
+    """``no-lm`` resolves to ``ic3net-mb``'s configuration (one run, one directory): an equivalence recorded for
+    the method that computed the run makes it current for both, and one for an unrelated method for neither."""
+    store = RunStore(tmp_path)
+    mine, shared = RunSpec.make("ic3net-mb", 0, profile="smoke"), RunSpec.make("no-lm", 0, profile="smoke")
+    assert store.path(mine) == store.path(shared)
+    cur = spec_code_version(mine)
+    meta = {"code_version": "a" * 16, "spec": {"method": "ic3net-mb"}}
+    for method, current in (("dppo", False), ("ic3net-mb", True)):
+        (tmp_path / EQUIVALENCE_FILE).write_text(json.dumps({"entries": [
+            {"profile": "smoke", "method": method, "old": "a" * 16, "new": cur}]}))
+        assert store.is_current(mine, meta) == store.is_current(shared, meta) == current, method
+
+
 def test_nothing_stale_means_nothing_recomputed_and_bad_arguments_name_the_field(tmp_path):
     spec = RunSpec.make("sca", 0, profile="smoke")
     assert revalidate([spec], RunStore(tmp_path)) == []   # missing, not stale

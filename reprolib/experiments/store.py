@@ -342,10 +342,14 @@ class RunStore:
 
     def is_current(self, spec: RunSpec, meta: dict) -> bool:
         """Whether the published run ``meta`` (its ``run.json``) holds what the current code computes for ``spec``:
-        the same code version, or one :func:`equivalent` to it for this method and profile."""
+        the same code version, or one :func:`equivalent` to it for this profile and for ``spec``'s method or the
+        method that computed the run. A run is shared by every method whose resolved configuration hashes to it
+        (``no-lm`` is ``ic3net-mb``'s run), so an acceptance recorded under one of them holds for all."""
         cur = spec_code_version(spec)
-        return meta["code_version"] == cur or equivalent(self.base(spec), spec.profile, spec.method,
-                                                         meta["code_version"], cur) is not None
+        if meta["code_version"] == cur:
+            return True
+        owners = dict.fromkeys((spec.method, meta.get("spec", {}).get("method", spec.method)))
+        return any(equivalent(self.base(spec), spec.profile, m, meta["code_version"], cur) is not None for m in owners)
 
     @contextlib.contextmanager
     def claim(self, spec: RunSpec, create: bool = True) -> Iterator[Path]:
