@@ -103,6 +103,24 @@ def test_sample_average_model_keeps_the_coupled_sinr():
     assert db(model.offload_gains(scn, plan.q, draws=0)[0]) < db(env) - 20.0
 
 
+@pytest.mark.parametrize("admission", ["cap", "cap-relay"])
+def test_time_shares_respect_the_environments_admission_rule(admission):
+    """The time-share LP offloads per UAV and slot at most what the environment admits (model.admission_caps)
+    at the model's rates: the rule its plans are scored under (on the paper preset ``cap`` binds: the
+    reference plan offloads more than the on-board CPU computes in a slot)."""
+    scn = _small().replace(admission=admission)
+    prob = blocks.Problem.of(scn)
+    st = blocks.start(prob)
+    new = blocks.time_shares(prob, st, st.ee)
+    assert new is not st
+    snr, _ = model.offload_gains(scn, new.plan.q)
+    l_o = new.plan.tau_o * scn.bandwidth * np.log2(1 + snr)
+    cap = model.admission_caps(scn, new.result.l_r_capacity)
+    assert np.all(l_o.sum(axis=-1, keepdims=True)[:-1] <= cap[:-1] * (1 + 1e-3))  # LP: LoS relay rate, scorer: mean
+    ref = objective.reference_plan(scn)
+    assert np.any(ref.tau_o * scn.bandwidth * np.log2(1 + model.offload_gains(scn, ref.q)[0]) > cap.max())
+
+
 def test_mean_result_averages_bits_and_energy():
     """The model's EE is mean counted bits / mean energy over the draws, and its bits are C13-feasible."""
     scn = _small()
@@ -150,8 +168,10 @@ def test_dinkelbach_lambda_monotone_and_gap_vanishes(solved):
 
 
 def _tiny(n_slots: int, **kw) -> Scenario:
-    """U = K = 1, two RIS elements; the UE stands still near the path."""
-    base = dict(num_uavs=1, num_ues=1, ris_rows=2, ris_cols=1, num_slots=n_slots, kappa=0,
+    """U = K = 1, two RIS elements; the UE stands still near the path. The paper's problem as printed (C13,
+    no admission rule): with the env's ``cap`` a slot admits only what the on-board CPU computes, and
+    relaying could not compete with offloading."""
+    base = dict(num_uavs=1, num_ues=1, ris_rows=2, ris_cols=1, num_slots=n_slots, kappa=0, admission="none",
                 ue_positions=((12.0, 15.0),), ue_velocity=(0.0, 0.0), uav_end=(40.0, 0.0, 20.0))
     base.update(kw)
     return Scenario.paper().replace(**base)

@@ -177,6 +177,11 @@ def time_shares(prob_: Problem, state: State, lam: float, solver: str = "CLARABE
             lc @ S * scn.cycles_per_bit_uav <= scn.cpu_uav * dt * _MBIT,                     # C14
             lo[:-1] <= lr[1:] + lc[1:],                                                      # C13
             cp.sum(tr, axis=0) @ S * prob_.power <= scn.uav_power_avg * n * dt]              # C12
+    if scn.admission != "none":  # the environment's admission rule (model.admission_caps), on the model rates
+        cap = scn.cpu_uav * dt / scn.cycles_per_bit_uav * _MBIT
+        if scn.admission == "cap-relay":
+            cap = cap + cp.multiply(tr, r_r)[:-1] @ S
+        cons.append(lo[:-1] @ S <= cap)
     o_k = cp.sum(lo, axis=0) @ Kmat
     o_r = state.result.l_o.sum(axis=(0, 1))
     num, e_loc = _local_terms(scn, o_k, o_r, lam)
@@ -396,12 +401,17 @@ def _per_ue_bits(tau, B, f_r, slope, d2_r, qs_r, xs, radius, pts, n, u, k):
 
 
 def _capacity_rows(scn: Scenario, res: objective.PlanResult) -> np.ndarray:
-    """Bits UAV u can process in slot n+1 [Mbit] per row ``n U + u`` (slots 1..N): on-board CPU (C14) plus
-    the anchor's forwarded bits (held fixed; the repair and the acceptance test see the real relay); ``inf``
-    in slot N, which has no next slot."""
+    """Bits UAV u can have offloaded in slot n [Mbit] per row ``n U + u`` (slots 1..N): what slot n+1 can
+    process, on-board CPU (C14) plus the anchor's forwarded bits (held fixed; the repair and the acceptance
+    test see the real relay), and at most what the environment admits in slot n
+    (:func:`~reprolib.competitors.model.admission_caps`, at the anchor's relay capacity); ``inf`` in slot N,
+    which has no next slot."""
     n, u = scn.num_slots, scn.num_uavs
     cap = np.full((n, u), np.inf)
     cap[:-1] = scn.cpu_uav * scn.slot_duration / scn.cycles_per_bit_uav + res.l_r[1:].sum(axis=-1)
+    env = model.admission_caps(scn, res.l_r_capacity)
+    if env is not None:
+        cap[:-1] = np.minimum(cap[:-1], env[:-1, :, 0])
     return cap.reshape(n * u) * _MBIT
 
 

@@ -18,7 +18,8 @@ to every comparison.
 Every plan is scored by the one scorer, :func:`reprolib.system.objective.evaluate_plan`:
 
 * :func:`score_model` - on the solver's model (what the iterations ascend and what the C1-C16 check of
-  the final plan uses): the mean over the model's draws, each with the bits C13 cannot serve not sent;
+  the final plan uses): the mean over the model's draws, each with the bits that the environment's
+  admission rule or C13 would not let through not sent;
 * :func:`score_env` - on the environment's own stochastic channels: the fading an evaluation episode of
   :class:`reprolib.env.core.UavMecCore` draws for the same evaluation seed the learners use
   (``reprolib.learners.train``), replayed through :func:`reprolib.env.record.replay_generator`, under the
@@ -33,7 +34,7 @@ import numpy as np
 from ..scenario import Scenario
 from ..system import beamforming, channels, geometry, objective, offloading
 
-__all__ = ["LOS_K_DB", "MODEL_DRAWS", "MODEL_SEED", "model_scenario", "offload_snr", "mean_result", "score", "score_model", "score_env", "env_fading", "admitted", "offload_gains",
+__all__ = ["LOS_K_DB", "MODEL_DRAWS", "MODEL_SEED", "model_scenario", "offload_snr", "mean_result", "admission_caps", "score", "score_model", "score_env", "env_fading", "admitted", "offload_gains",
            "model_channels", "relay_snr", "ue_points", "feasible", "violations"]
 
 #: K-factor [dB] standing for "pure LoS" in :func:`model_scenario` (NLoS weight ~ 1e-15 of the LoS one).
@@ -96,26 +97,33 @@ def score_model(scn: Scenario, plan: objective.Plan, draws: int | None = None) -
 
     ``draws`` (default :data:`MODEL_DRAWS`): with 0, one evaluation on the LoS-limit model
     (:func:`model_scenario`), as scored; otherwise ``plan`` is scored on each of the model's fading draws
-    of the offloading links, where a draw's offloading is cut to what C13 lets the next slot process
-    (:func:`_c13_admitted`), and the results are averaged (:func:`mean_result`).
+    of the offloading links, where a draw's offloading is cut to what the environment admits and C13 lets
+    the next slot process (:func:`_recourse`), and the results are averaged (:func:`mean_result`).
     """
     draws = MODEL_DRAWS if draws is None else draws
     if not draws:
         return score(model_scenario(scn), plan, np.random.default_rng(0))
     mscn = model_scenario(scn, draws)
     batch = objective.Plan(**{f.name: _tile(getattr(plan, f.name), draws) for f in dataclasses.fields(plan)})
-    batch = _c13_admitted(scn, batch, score(mscn, batch, np.random.default_rng(MODEL_SEED)))
+    batch = _recourse(scn, batch, score(mscn, batch, np.random.default_rng(MODEL_SEED)))
     return mean_result(score(mscn, batch, np.random.default_rng(MODEL_SEED)))
 
 
-def _c13_admitted(scn: Scenario, plan: objective.Plan, result: objective.PlanResult) -> objective.Plan:
-    """``plan`` with each link's offloading of slot n scaled down to the bits the scorer served of it in slot
-    n+1 on ``result``'s draw (forwarded within the relay capacity and C15, or computed within C14; nothing
-    in slot N, C9): the model's recourse on a draw whose rates exceed the plan's is not to send the bits C13
-    could not serve (the paper's C13, not the environment's ``Scenario.admission``, which :func:`score_env`
-    applies). Serving is monotone in the arrivals, so the rescored draw drops nothing."""
+def _recourse(scn: Scenario, plan: objective.Plan, result: objective.PlanResult) -> objective.Plan:
+    """``plan`` (tiled over the model's draws, the leading axis) as the model lets it offload: ``tau^o`` of a
+    UAV and slot n scaled down to (i) the environment's admission rule (:func:`admission_caps`, as
+    :func:`score_env` applies it: a solver plans for the rule its plan is scored under), evaluated at the
+    mean rate over the draws, the deterministic form the LPs use; then, per draw and link, (ii) to the bits
+    the scorer served of it in slot n+1 (forwarded within the relay capacity and C15, or computed within C14;
+    nothing in slot N, C9), so that C13 holds. Serving is monotone in the arrivals, so the rescored draw
+    drops nothing. Admission per draw instead would reward offloading above the cap, which the LPs cannot
+    see (a plan at the cap loses the draws below it), and reject their steps."""
     l_o = result.l_o
     keep = np.where(l_o > 0, (l_o - result.dropped) / np.where(l_o > 0, l_o, 1.0), 1.0)
+    cap = admission_caps(scn, result.l_r_capacity.mean(axis=0))
+    if cap is not None:
+        tot = l_o.mean(axis=0).sum(axis=-1, keepdims=True)
+        keep = np.minimum(keep, np.minimum(1.0, cap / np.where(tot > 0, tot, 1.0)))
     return plan.replace(tau_o=plan.tau_o * np.clip(keep, 0.0, 1.0))
 
 
@@ -136,25 +144,39 @@ def env_fading(scn: Scenario, core_seed: int, episode_seed: int):
     return lambda: replay_generator(rec)
 
 
-def admitted(scn: Scenario, plan: objective.Plan, result: objective.PlanResult) -> objective.Plan:
-    """``plan`` with the environment's admission rule (``Scenario.admission``) applied on ``result``'s channels.
+def admission_caps(scn: Scenario, l_r_capacity) -> np.ndarray | None:
+    """Per UAV and slot the most bits the environment admits (``Scenario.admission``), ``[..., N, U, 1]``; None
+    with ``none``.
 
-    As :class:`reprolib.env.core.UavMecCore` does in every slot (:func:`reprolib.env.mapping.admission_cap`):
-    a UAV's offloading durations of slot n are scaled down so that it receives at most what its CPU computes
-    in one slot, ``F_u delta_t / c_u`` (``cap``), plus with ``cap-relay`` the slot's relay capacity (none in
-    the last slot, C9). The caps do not depend on ``tau^o``, so one pass gives the env's rule exactly.
-    Without it, bits that C13 cannot serve are dropped and, with ``Scenario.ee_bits = "offloaded"``, still
-    counted in the EE (paper/investigations/solvers-on-coupled.md).
+    As :class:`reprolib.env.core.UavMecCore` does in every slot: what its CPU computes in one slot,
+    ``F_u delta_t / c_u`` (``cap``), plus with ``cap-relay`` the slot's relay capacity ``l_r_capacity``
+    ``[..., N, U, K]`` as the estimate of the next slot's (none in the last slot, C9).
+    """
+    if scn.admission == "none":
+        return None
+    l_r_capacity = np.asarray(l_r_capacity, float)
+    cap = np.full(l_r_capacity.shape[:-1] + (1,), scn.cpu_uav * scn.slot_duration / scn.cycles_per_bit_uav)
+    if scn.admission == "cap-relay":
+        relay = l_r_capacity.sum(axis=-1, keepdims=True)
+        relay[..., -1, :, :] = 0.0
+        cap = cap + relay
+    return cap
+
+
+def admitted(scn: Scenario, plan: objective.Plan, result: objective.PlanResult) -> objective.Plan:
+    """``plan`` with the environment's admission rule (:func:`admission_caps`) applied on ``result``'s channels.
+
+    A UAV's offloading durations of slot n are scaled down so that it receives at most its cap
+    (:func:`reprolib.env.mapping.admission_cap`, the env's own function). The caps do not depend on
+    ``tau^o``, so one pass gives the env's rule exactly. Without it, bits that C13 cannot serve are dropped
+    and, with ``Scenario.ee_bits = "offloaded"``, still counted in the EE
+    (paper/investigations/solvers-on-coupled.md).
     """
     from ..env.mapping import admission_cap
 
-    if scn.admission == "none":
+    cap = admission_caps(scn, result.l_r_capacity)
+    if cap is None:
         return plan
-    cap = np.full(plan.tau_o.shape[:-1] + (1,), scn.cpu_uav * scn.slot_duration / scn.cycles_per_bit_uav)
-    if scn.admission == "cap-relay":
-        relay = result.l_r_capacity.sum(axis=-1, keepdims=True)
-        relay[..., -1, :, :] = 0.0
-        cap = cap + relay
     tau_o, _ = admission_cap(plan.tau_o, result.l_o, cap)
     return plan.replace(tau_o=tau_o)
 
