@@ -256,13 +256,23 @@ def test_finished_runs_reports_the_final_policy_of_each_done_run(tmp_path):
                   "env_seed": [1, 1, 1, 1, 2, 2], "return": [1.0, 2.0, 10.0, 20.0, 30.0, 40.0],
                   "random_return": [5.0, 5.0, 5.0, 5.0, 7.0, 7.0], "straight_line_return": 8.0}
                  ).to_csv(store.path(spec) / "evaluations.csv.gz", index=False)
-    fr = report.finished_runs("paper", store)
-    assert len(fr) == 1  # every other run of the grid is missing
-    r = fr.iloc[0]
-    assert (r.method, r.scenario, r.seed) == ("dppo", "paper", 0)
+    # a solver: one plan, no return and no policy_episode, its EE and solve time
+    sol = next(s for s in specs("tab:sota", "paper", "paper") if s.method == "sca" and s.seed == 0)
+    store.path(sol).mkdir(parents=True)
+    (store.path(sol) / "run.json").write_text(json.dumps({"code_version": code_version("other"),
+                                                         "timing": {"solver_seconds": 149.0}}))
+    pd.DataFrame({"action": "mode", "episode": [0, 1], "env_seed": [1, 2], "ee_bits_per_j": [3000.0, 3010.0]}
+                 ).to_csv(store.path(sol) / "evaluations.csv.gz", index=False)
+    fr = report.finished_runs("paper", store).set_index("method")
+    assert len(fr) == 2  # every other run of the grid is missing
+    r = fr.loc["dppo"]
+    assert (r.scenario, r.seed) == ("paper", 0)
     assert (r["mode"], r["sampled"], r["random"], r["straight_line"]) == (20.0, 30.0, 6.0, 8.0)  # final policy only
     assert r.train_seconds == 12.5
-    assert "dppo | paper | 0 |" in "\n".join(report._finished_section("paper", store))
+    r = fr.loc["sca"]
+    assert r.ee == 3005.0 and r.train_seconds == 149.0 and np.isnan(r["mode"]) and np.isnan(r["random"])
+    text = "\n".join(report._finished_section("paper", store))
+    assert "dppo | paper | 0 |" in text and "sca | paper | 0 |  | 149 |  |  |  |  | 3005 |" in text
 
 
 def test_report_row_of_a_label_without_a_complete_set_counts_the_done_runs(tmp_path):

@@ -97,17 +97,22 @@ def finished_runs(profile: str = "paper", store=None) -> pd.DataFrame:
                 continue
             seen.add(h)
             ev = st.read(s, "evaluations")
-            ev = ev[ev["policy_episode"].fillna(-1) == ev["policy_episode"].fillna(-1).max()] if len(ev) else ev
-            ret = ev.groupby(ev["action"] if "action" in ev else pd.Series("mode", index=ev.index))["return"].mean()
+            if len(ev) and "policy_episode" in ev:  # a learner's final policy (a solver has one plan)
+                ev = ev[ev["policy_episode"].fillna(-1) == ev["policy_episode"].fillna(-1).max()]
+            act = ev["action"] if "action" in ev else pd.Series("mode", index=ev.index)
+            # a solver's plan has no return (it is not scored by the env's reward), only the plan's metrics
+            ret = ev.groupby(act)["return"].mean() if "return" in ev else pd.Series(dtype=float)
+            timing = (st.meta(s) or {}).get("timing", {})
             rows.append({"method": s.method, "scenario": s.scenario, "seed": s.seed,
                          "overrides": ", ".join(f"{k}={v}" for k, v in s.method_overrides + s.profile_overrides),
-                         "train_seconds": (st.meta(s) or {}).get("timing", {}).get("seconds"),
+                         "train_seconds": timing.get("seconds", timing.get("solver_seconds")),
                          "mode": ret.get("mode", np.nan), "sampled": ret.get("sampled", np.nan),
+                         "ee": ev.loc[act == "mode", "ee_bits_per_j"].mean() if "ee_bits_per_j" in ev else np.nan,
                          "random": ev["random_return"].mean() if "random_return" in ev else np.nan,
                          "straight_line": ev["straight_line_return"].mean() if "straight_line_return" in ev else np.nan,
                          "directory": os.path.relpath(st.path(s), repo_root())})
     cols = ["method", "scenario", "seed", "overrides", "train_seconds", "mode", "sampled", "random", "straight_line",
-            "directory"]
+            "ee", "directory"]
     return pd.DataFrame(rows, columns=cols).sort_values(["scenario", "method", "seed"], ignore_index=True)
 
 
@@ -115,16 +120,18 @@ def _finished_section(profile: str, store=None) -> list[str]:
     fr = finished_runs(profile, store)
     out = ["", f"### Finished `{profile}`-profile runs so far", "",
            f"{len(fr)} runs (`reprolib runs status --profile {profile}` lists what remains). Mean held-out return of "
-           "each final policy (mode and sampled action) and of the reference policies on the same episodes "
+           "each final policy (mode and sampled action) and of the reference policies on the same episodes, and the "
+           "EE of the mode action or of a solver's plan (a plan has no return; training s is its solve time) "
            "(`reprolib.paper.report.finished_runs`):", ""]
     if not len(fr):
         return out + ["none yet", ""]
-    out += ["| method | preset | seed | overrides | training s | mode | sampled | random | straight line | directory |",
-            "|---|---|---:|---|---:|---:|---:|---:|---:|---|"]
+    out += ["| method | preset | seed | overrides | training s | mode | sampled | random | straight line | EE [bit/J] "
+            "| directory |",
+            "|---|---|---:|---|---:|---:|---:|---:|---:|---:|---|"]
     for r in fr.to_dict("records"):
         out.append(f"| {r['method']} | {r['scenario']} | {r['seed']} | {r['overrides']} | {_fmt(r['train_seconds'])} | "
                    f"{_fmt(r['mode'])} | {_fmt(r['sampled'])} | {_fmt(r['random'])} | {_fmt(r['straight_line'])} | "
-                   f"`{r['directory']}` |")
+                   f"{_fmt(r['ee'])} | `{r['directory']}` |")
     return out + [""]
 
 
