@@ -3,6 +3,7 @@
 Each check is against something independent of the solver: the true term at random points (bounds),
 the one scorer (feasibility, monotonicity) and a grid search of the same tiny problem (optimality).
 """
+import dataclasses
 import warnings
 
 import numpy as np
@@ -126,8 +127,7 @@ def test_mean_result_averages_bits_and_energy():
     scn = _small()
     plan = objective.reference_plan(scn)
     res = model.score_model(scn, plan)
-    batch = objective.Plan(**{f: np.repeat(np.asarray(getattr(plan, f))[None], 3, axis=0) if getattr(plan, f) is not None
-                              else None for f in ("q", "v", "a", "tau_o", "tau_r", "power", "refl", "phases", "l_comp", "l_loc")})
+    batch = objective.Plan(**{f.name: model._tile(getattr(plan, f.name), 3) for f in dataclasses.fields(plan)})
     per = model.score(scn, batch, np.random.default_rng(5))
     m = model.mean_result(per)
     assert float(m.ee) == pytest.approx(float(np.mean(per.ee * per.total_energy) / np.mean(per.total_energy)), rel=1e-12)

@@ -34,7 +34,8 @@ import numpy as np
 from ..scenario import Scenario
 from ..system import beamforming, channels, geometry, objective, offloading
 
-__all__ = ["LOS_K_DB", "MODEL_DRAWS", "MODEL_SEED", "model_scenario", "offload_snr", "mean_result", "admission_caps", "score", "score_model", "score_env", "env_fading", "admitted", "offload_gains",
+__all__ = ["LOS_K_DB", "MODEL_DRAWS", "MODEL_SEED", "model_scenario", "offload_snr", "mean_result",
+           "admission_caps", "score", "score_model", "score_env", "env_fading", "admitted", "offload_gains",
            "model_channels", "relay_snr", "ue_points", "feasible", "violations"]
 
 #: K-factor [dB] standing for "pure LoS" in :func:`model_scenario` (NLoS weight ~ 1e-15 of the LoS one).
