@@ -106,7 +106,82 @@ def test_plan_uses_cached_bench_rates_for_learned_methods(tmp_path, monkeypatch,
     assert len(cache) == len(methods)
     runs = 2 * len(methods)  # smoke: 2 seeds each
     hours = runs * 2.0 * PROFILES["smoke"].episodes / 3600
-    assert f"estimated {hours:.2f} h on one core" in out and f"of {runs} runs: `reprolib bench train`" in out
+    assert f"estimated {hours:.2f} h on one core" in out and f"of {runs} runs: the projection of short runs" in out
     calls.clear()
     assert main(argv) == 0  # cached: not measured again
     assert not calls and f"estimated {hours:.2f} h on one core" in capsys.readouterr().out
+
+
+def test_plan_rates_off_policy_competitors_by_their_own_measurement_not_the_learners_median(tmp_path, monkeypatch,
+                                                                                           capsys):
+    """MATD3 and DRL-SCA cost 10-60x a PPO learner per quick episode: the learners' setting median must not rate
+    them. Without a run of their own they have no rate; --bench measures one per method, preset and profile
+    (competitors.bench.rate), and a measured rate comes before another method's setting median."""
+    import numpy as np
+    import pandas as pd
+
+    from reprolib.competitors import bench as cbench
+    from reprolib.experiments import RunSpec, RunStore
+    from reprolib.experiments.grid import specs
+
+    store = RunStore(tmp_path)
+    ppo = next(s for s in specs("tab:sota", "smoke", "paper") if s.method == "dppo")
+    frames = {"episodes": pd.DataFrame({"episode": [1], "return": [0.0]}),
+              "agents": pd.DataFrame({"episode": [1], "agent": [0], "policy_loss": [0.0]}),
+              "slots": pd.DataFrame({"slot": [0], "agent": [0], "position_x": [0.0]}),
+              "evaluations": pd.DataFrame({"policy_episode": [1], "episode": [0], "return": [0.0]})}
+    store.publish(ppo, frames, {"timing": {"seconds": 3.0, "evaluation_seconds": 0.0}})
+    calls = []
+    monkeypatch.setattr(bench, "rate", lambda m, p: {"s_per_episode": 1.0})
+    monkeypatch.setattr(cbench, "rate", lambda m, p, sc: calls.append((m, p, sc)) or {"s_per_episode": 100.0})
+    argv = ["runs", "plan", "--profile", "smoke", "--scenario", "paper", "--only", "tab:sota", "--method", "matd3",
+            "--method", "dppo", "--store", str(tmp_path)]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert not calls and "+2 runs without a rate" in out  # matd3's two seeds: no off-policy run in the store
+    assert main(argv + ["--bench"]) == 0
+    out = capsys.readouterr().out
+    assert calls == [("matd3", "smoke", "paper")]
+    eps = PROFILES["smoke"].episodes
+    hours = (2 * 100.0 * eps + 3.0) / 3600  # matd3 at its measured rate; dppo seed 1 at dppo's own run (seed 0)
+    assert f"estimated {hours:.2f} h on one core" in out and "of 2 runs: the projection" in out
+    assert "matd3|paper|smoke|" in (tmp_path / "bench_rates.json").read_text()
+
+
+def test_off_policy_rate_projection_recovers_setup_and_iteration_costs():
+    """competitors.bench.project: from A = s + p (no updates), B = s + u, C = s + 2u it recovers s, p, u and
+    projects s + (before p + (total - before) u) / steps; noise cannot make a cost negative."""
+    from reprolib.competitors.bench import project
+
+    s_, p_, u_ = 7.0, 2.0, 30.0
+    out = project(s_ + p_, s_ + u_, s_ + 2 * u_, iterations=125, steps=100, before=625.0)
+    assert out["setup_s"] == pytest.approx(s_) and out["s_per_iteration"] == pytest.approx(u_)
+    assert out["s_per_iteration_without_updates"] == pytest.approx(p_)
+    assert out["projected_s"] == pytest.approx(s_ + 6.25 * p_ + (125 - 6.25) * u_)
+    # learning_starts beyond the run: no updating step at all
+    assert project(s_ + p_, s_ + u_, s_ + 2 * u_, 3, 100, 1e9)["projected_s"] == pytest.approx(s_ + 3 * p_)
+    noisy = project(1.0, 5.0, 4.0, 2, 100, 0.0)  # C < B: timing noise
+    assert min(noisy["s_per_iteration"], noisy["setup_s"], noisy["s_per_iteration_without_updates"]) >= 0.0
+
+
+def test_off_policy_rate_refuses_a_method_it_does_not_measure():
+    from reprolib.competitors.bench import rate
+
+    for m in ("ours-mb", "sca"):
+        with pytest.raises(ValueError, match=f"method = '{m}' is invalid"):
+            rate(m, "smoke", "paper")
+
+
+@pytest.mark.slow
+def test_off_policy_rate_projects_a_real_smoke_run(tmp_path):
+    """The projection of a smoke MATD3 run against the run itself, timed back to back (about 1 min)."""
+    import time
+
+    from reprolib import methods
+    from reprolib.competitors.bench import rate
+
+    t0 = time.perf_counter()
+    methods.run("matd3", profile="smoke", seed=0, out=tmp_path / "run", scenario="paper", progress=False)
+    real = time.perf_counter() - t0
+    r = rate("matd3", "smoke", "paper")
+    assert r["projected_s"] == pytest.approx(real, rel=0.5)

@@ -8,12 +8,18 @@ one call plans one slot of every copy; for 1 copy and for ``PAPER_NUM_ENVS`` cop
 update of MATD3 (U actors, 2U critics) and of DRL-SCA (one agent) at the paper's sizes. Timings are
 measured side by side in one process (best of ``rounds``). The numbers depend on the machine; compare the
 ratios.
+
+:func:`rate` is the run planner's measured rate of an off-policy competitor's run (``reprolib runs plan
+--bench``), as :func:`reprolib.learners.bench.rate` is a PPO learner's.
 """
 from __future__ import annotations
 
+import math
 import platform
+import tempfile
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -22,7 +28,7 @@ from ..profiles import PAPER_NUM_ENVS
 from ..scenario import Scenario
 from . import blocks
 
-__all__ = ["run", "format"]
+__all__ = ["run", "format", "rate", "project"]
 
 
 def _best(fn, rounds: int) -> float:
@@ -109,3 +115,66 @@ def format(result: dict) -> str:  # noqa: A001 - name fixed by the CLI interface
         lines.append(f"  DRL-SCA slot solver / env step (1 copy): {lr['drl_sca_slot_1_copies'] / lr['env_step_1_copy']:.1f}x;"
                      f" MATD3 update / DRL-SCA update: {lr['td3_update_matd3'] / lr['td3_update_drl_sca']:.1f}x")
     return "\n".join(lines)
+
+
+def rate(method: str, profile: str, scenario: str) -> dict:
+    """Projected seconds per training episode of an off-policy competitor's run (``matd3``, ``drl-sca``) of
+    ``profile`` on ``scenario``, on this machine, now, with its held-out evaluation phase.
+
+    Three short runs of the profile's configuration, timed from the call (set-up included): one iteration
+    without gradient updates (``learning_starts`` beyond it), one and two iterations with updates from the first
+    step (``learning_starts = 0``). With ``A``, ``B``, ``C`` their seconds, an updating iteration takes
+    ``C - B``, the set-up ``2 B - C`` and a non-updating iteration ``A - (2 B - C)``; the run is projected as
+    set-up + its vectorised steps before ``learning_starts`` at the non-updating rate + the rest at the
+    updating rate, plus the final agent's held-out evaluation (timed on the two-iteration run's agent:
+    :func:`reprolib.experiments.execute.evaluations`, the store's phase). Each iteration steps
+    ``Profile.num_envs`` episodes at once, so the projection keeps the profile's batching; the measured
+    iterations are the first ones (an empty replay buffer: sampling a minibatch costs the same).
+    """
+    from .. import methods
+    from ..experiments.execute import evaluations
+    from ..experiments.grid import RunSpec
+    from ..experiments.store import code_kind
+    from ..profiles import get_profile
+    from ..scenario import Scenario
+    from .matd3 import learning_starts_for
+
+    if methods.get(method).runner is None or code_kind(method) == "learner" or methods.get(method).setting == "solver":
+        raise ValueError(f"method = {method!r} is invalid: rate() measures the off-policy competitors "
+                         "(reprolib.learners.bench.rate measures the PPO learners; a solver's plan is rated by its solve)")
+    prof = get_profile(profile)
+    horizon = Scenario.preset(scenario).num_slots
+    steps = prof.steps or horizon
+    epi = prof.num_envs if steps == horizon else 1
+    iterations = math.ceil(prof.episodes / epi)
+    t, rec, spec = {}, None, None
+    with tempfile.TemporaryDirectory(prefix="reprolib-rate-") as d:
+        for name, n_it, starts in (("A", 1, 10 ** 12), ("B", 1, 0), ("C", 2, 0)):
+            over = {"episodes": n_it * epi, "eval_every": n_it * epi, "checkpoint_every": n_it * epi}
+            out = Path(d) / name
+            t0 = time.perf_counter()
+            rec = methods.run(method, profile=profile, seed=0, out=out, scenario=scenario, progress=False,
+                              method_overrides={"learning_starts": starts}, profile_overrides=over)
+            t[name] = time.perf_counter() - t0
+            spec = RunSpec.make(method, 0, scenario=scenario, profile=profile,
+                                method_overrides={"learning_starts": starts}, profile_overrides=over)
+        t0 = time.perf_counter()
+        evaluations(spec, Path(d) / "C", rec)
+        ev = time.perf_counter() - t0
+    before = learning_starts_for(profile) / prof.num_envs  # vectorised steps before the first update
+    out = project(t["A"], t["B"], t["C"], iterations, steps, before)
+    return {"s_per_episode": (out["projected_s"] + ev) / prof.episodes, **out, "evaluation_s": ev,
+            "measured_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+
+
+def project(t_a: float, t_b: float, t_c: float, iterations: int, steps: int, before: float) -> dict:
+    """:func:`rate`'s projection of a run's training seconds from its three short runs' seconds (see there):
+    ``iterations`` of ``steps`` vectorised steps, the first ``before`` of them without updates. Negative
+    differences (timing noise) count as 0."""
+    upd = max(t_c - t_b, 0.0)
+    setup = max(2 * t_b - t_c, 0.0)
+    plain = max(t_a - setup, 0.0)
+    total = iterations * steps
+    before = min(float(total), before)
+    return {"projected_s": setup + (before * plain + (total - before) * upd) / steps, "s_per_iteration": upd,
+            "s_per_iteration_without_updates": plain, "setup_s": setup}

@@ -37,8 +37,9 @@ def add_parser(sub) -> None:
     p.add_argument("--stale", action="store_true", help="run: also recompute stale runs")
     p.add_argument("--json", action="store_true", help="status: one JSON object keyed by label")
     p.add_argument("--bench", action="store_true",
-                   help="plan: measure a rate (reprolib bench train's projection of a short run, now, on this machine) "
-                        "for every learned method without a finished run in the store; cached per code version")
+                   help="plan: measure a rate (the projection of short runs, now, on this machine: reprolib bench "
+                        "train's for a PPO learner, per preset for MATD3 and DRL-SCA) for every learned method without "
+                        "a finished run of its own in the store; cached per code version")
     p.add_argument("--sample", type=int, default=1, help="revalidate: runs recomputed per method and code version")
     p.add_argument("--seed", type=int, default=0, help="revalidate: seed of the sample's choice")
     p.add_argument("--dry-run", action="store_true",
@@ -125,8 +126,9 @@ def _checkpointed_episodes(store: RunStore, spec) -> int | None:
 def measured_rates(labels: dict, store: RunStore, evaluation: dict | None = None) -> dict:
     """Seconds per training episode, the median over the store's finished runs, keyed by the levels of
     :func:`~reprolib.experiments.execute.rate_keys`: the run's configuration (method and overrides) on its
-    preset, the method on the preset, the method, and its setting (``model-free``/``model-based``: the fallback
-    for an unmeasured method).
+    preset, the method on the preset, the method, and its setting (``model-free``/``model-based``) among the
+    methods of its code kind (the fallback for an unmeasured method; a measured bench rate,
+    :func:`bench_rates`, comes before it).
 
     The finer levels matter: a MATD3 run on the coupled preset costs about twice one on ``paper`` (a larger
     critic input), and a Fig. 9 sweep cell with more branches or longer rollouts more than the default.
@@ -212,31 +214,45 @@ def _bench_cache(store: RunStore):
 
 
 def bench_rates(todo: list, store: RunStore, measure: bool) -> dict:
-    """Seconds per episode from ``reprolib.learners.bench.rate`` for the learned methods of ``todo``, keyed like
-    :func:`measured_rates`, for the current learner code version and this host. Cached in the store root
-    (``bench_rates.json``); with ``measure``, methods missing from the cache are measured (about ten
-    iterations' time each) and added."""
+    """Measured seconds per episode for the learned methods of ``todo``, for the current code version and this
+    host: a PPO learner's from ``reprolib.learners.bench.rate`` keyed ``(method, profile)`` (about ten
+    iterations' time each), an off-policy competitor's (MATD3, DRL-SCA) from
+    ``reprolib.competitors.bench.rate`` keyed ``(method, preset, profile)`` (three short runs and one held-out
+    evaluation phase: several minutes at the paper profile), as :func:`measured_rates` keys them. Cached in the
+    store root (``bench_rates.json``); with ``measure``, the ones missing from the cache are measured and
+    added."""
     import platform
 
+    from .. import methods
+    from ..provenance import atomic_write_bytes
     from .store import code_version
 
     path = _bench_cache(store)
     cache = json.loads(path.read_text()) if path.is_file() else {}
-    version, host = code_version("learner"), platform.node()
+    host = platform.node()
+    wanted = set()
+    for s in todo:
+        kind = code_kind(s.method)
+        if kind == "learner":
+            wanted.add((s.method, None, s.profile, kind))
+        elif methods.get(s.method).setting != "solver":
+            wanted.add((s.method, s.scenario, s.profile, kind))
     out = {}
-    for method, profile in sorted({(s.method, s.profile) for s in todo if code_kind(s.method) == "learner"}):
-        key = f"{method}|{profile}|{version}|{host}"
+    for method, scenario, profile, kind in sorted(wanted, key=lambda w: (w[0], w[1] or "", w[2])):
+        key = "|".join([method] + ([scenario] if scenario else []) + [profile, code_version(kind), host])
         if key not in cache and measure:
-            from ..learners.bench import rate
-
-            print(f"bench rate: {method} ({profile} profile) ...", flush=True)
-            cache[key] = rate(method, profile)
-            from ..provenance import atomic_write_bytes
-
+            where = f"{profile} profile" + (f", {scenario} preset" if scenario else "")
+            print(f"bench rate: {method} ({where}) ...", flush=True)
+            if scenario is None:
+                from ..learners.bench import rate
+                cache[key] = rate(method, profile)
+            else:
+                from ..competitors.bench import rate
+                cache[key] = rate(method, profile, scenario)
             path.parent.mkdir(parents=True, exist_ok=True)
             atomic_write_bytes(path, json.dumps(cache, indent=2, sort_keys=True).encode())
         if key in cache:
-            out[(method, profile)] = cache[key]["s_per_episode"]
+            out[(method, profile) if scenario is None else (method, scenario, profile)] = cache[key]["s_per_episode"]
     return out
 
 
@@ -335,11 +351,12 @@ def main(args) -> int:
         ev_bench = bench_evaluation(args.profile, store, args.bench) if stale_learners else {}
         rates = measured_rates(grid, store, ev_bench)  # rates from every finished run, not only the listed methods
         solver, n_plans = plan_estimates(todo, store, grid)
-        benched = bench_rates([s for s in todo if s not in solver and estimate_seconds(s, rates) is None], store,
-                              args.bench)
+        # a run's own method measured (store, or bench) before the median of other methods of its setting
+        coarse = {s for s in todo if s not in solver and rate_level(s, rates) in (None, "setting")}
+        benched = bench_rates(sorted(coarse, key=lambda s: s.name()), store, args.bench)
         source = {s: ("plan" if solver[s] is not None else None) if s in solver else
-                  "store" if estimate_seconds(s, rates) is not None else
-                  "bench" if estimate_seconds(s, benched) is not None else None for s in todo}
+                  "bench" if s in coarse and estimate_seconds(s, benched) is not None else
+                  "store" if estimate_seconds(s, rates) is not None else None for s in todo}
         known = [solver[s] if source[s] == "plan" else estimate_seconds(s, rates) if source[s] == "store"
                  else estimate_seconds(s, benched) for s in todo if source[s]]
         for lab, v in st.items():
@@ -353,14 +370,15 @@ def main(args) -> int:
         n_src = Counter(v for v in source.values() if v)
         print(f"{len(todo)} distinct runs to compute; estimated {_fmt_h(sum(known))} on one core, "
               f"{_fmt_h(sum(known) / args.jobs)} with --jobs {args.jobs} (ideal scaling)"
-              + (f" (+{unknown} runs without a rate: no finished run of the same setting and profile"
+              + (f" (+{unknown} runs without a rate: no finished run of the same setting, code kind and profile"
                  + ("" if args.bench else "; --bench measures one for learned methods") + ")" if unknown else "")
               + f"; rates of {n_src.get('store', 0)} runs: median s/episode (training + held-out evaluation) of the "
               "store's finished runs of the finest match (runs per match: "
               + ", ".join(f"{levels.get(lv, 0)} same {lv}" for lv in RATE_LEVELS)
               + "; setting: model-free / model-based), measured "
-              f"under whatever load the machine had; of {n_src.get('bench', 0)} runs: `reprolib bench train`'s "
-              "projection of a short run of the method (records, checkpoints and the held-out evaluation included; "
+              f"under whatever load the machine had; of {n_src.get('bench', 0)} runs: the projection of short runs "
+              "of the method measured by --bench (`reprolib bench train`'s for the PPO learners; records, "
+              "checkpoints and the held-out evaluation included; taken before another method's setting median; "
               f"cached in {_bench_cache(store)})"
               + (f"; {len(solver)} solver runs share {n_plans} plan(s) to compute (one per method, preset and profile: "
                  "the median seconds of the store's runs that computed one; the other seeds' runs only score it)"

@@ -347,12 +347,14 @@ RATE_LEVELS = ("configuration and preset", "method and preset", "method", "setti
 def rate_keys(spec: RunSpec) -> tuple:
     """The keys of ``spec``'s rate in :func:`~reprolib.experiments.command.measured_rates`, finest first (one per
     :data:`RATE_LEVELS`): its method with its overrides on its preset, the method on the preset, the method,
-    and the method's setting, each with the profile."""
+    and the method's setting among the methods of its code kind (:func:`~reprolib.experiments.store.code_kind`:
+    a PPO learner's rate says nothing of an off-policy competitor's, whose quick runs cost 10-60x more per
+    episode), each with the profile."""
     from .. import methods
 
     return ((spec.method, spec.method_overrides, spec.profile_overrides, spec.scenario, spec.profile),
             (spec.method, spec.scenario, spec.profile), (spec.method, spec.profile),
-            (methods.get(spec.method).setting, spec.profile))
+            (methods.get(spec.method).setting, code_kind(spec.method), spec.profile))
 
 
 def rate_level(spec: RunSpec, rates: dict) -> str | None:
