@@ -145,6 +145,8 @@ def test_plan_rates_off_policy_competitors_by_their_own_measurement_not_the_lear
     eps = PROFILES["smoke"].episodes
     hours = (2 * 100.0 * eps + 3.0) / 3600  # matd3 at its measured rate; dppo seed 1 at dppo's own run (seed 0)
     assert f"estimated {hours:.2f} h on one core" in out and "of 2 runs: the projection" in out
+    assert f"by method (runs, core hours; the most expensive first): matd3 2 runs {2 * 100.0 * eps / 3600:.2f} h, " \
+           f"dppo 1 run {3.0 / 3600:.2f} h" in out
     assert "matd3|paper|smoke|" in (tmp_path / "bench_rates.json").read_text()
 
 

@@ -357,14 +357,23 @@ def main(args) -> int:
         source = {s: ("plan" if solver[s] is not None else None) if s in solver else
                   "bench" if s in coarse and estimate_seconds(s, benched) is not None else
                   "store" if estimate_seconds(s, rates) is not None else None for s in todo}
-        known = [solver[s] if source[s] == "plan" else estimate_seconds(s, rates) if source[s] == "store"
-                 else estimate_seconds(s, benched) for s in todo if source[s]]
+        secs = {s: solver[s] if source[s] == "plan" else estimate_seconds(s, rates) if source[s] == "store"
+                else estimate_seconds(s, benched) for s in todo if source[s]}
+        known = list(secs.values())
         for lab, v in st.items():
             todo_l = [n for k in want for n in v["runs"].get(k, [])]
             print(f"{lab}: {v['done']} done, {len(todo_l)} to compute, {v['stale']} stale, "
                   f"{v['unavailable']} unavailable (method not implemented or preset not defined)")
             for n in todo_l:
                 print(f"  {n}")
+        by_method = {}
+        for s in todo:
+            n, h, k = by_method.get(s.method, (0, 0.0, 0))
+            by_method[s.method] = (n + 1, h + (secs.get(s) or 0.0), k + (s not in secs))
+        if by_method:
+            print("by method (runs, core hours; the most expensive first): " + ", ".join(
+                f"{m} {n} run{'s' if n != 1 else ''} {_fmt_h(h)}" + (f" (+{k} without a rate)" if k else "")
+                for m, (n, h, k) in sorted(by_method.items(), key=lambda kv: -kv[1][1])))
         unknown = len(todo) - len(known)
         levels = Counter(rate_level(s, rates) for s in todo if source[s] == "store")
         n_src = Counter(v for v in source.values() if v)
