@@ -227,13 +227,19 @@ def render(vt: pd.DataFrame, profile: str, store=None) -> str:
             "are not reached and left out of the `each`-row checks.",
             "- Solvers have no policy or total loss (erratum `sota-policy-loss`): claims on those metrics that name them "
             "are not checkable.",
-            "- Table IV is read as its own experiment (erratum `ablation-vs-sota-scale`).", "",
+            "- Table IV is read as its own experiment (erratum `ablation-vs-sota-scale`).",
+            "- The four competitors are reprolib's re-implementations of Qin, Song, Wu and Yang (notebook 09). The two "
+            "solvers optimise on the true channel law (erratum `sota-channel-knowledge`), which the learners never see, "
+            "and are not trained: their final plan fills every Table III row.", "",
             "## What remains uncertain", "",
             "- Few seeds and short training (see the profile above): a `holds only qualitatively` verdict is a direction, "
             "not evidence; a `does not hold` at these budgets may change with the paper profile's 2000 episodes.",
             "- Tolerances marked `threshold_source = \"choice\"` in claims.toml (the `close` claims) are reprolib's.",
             "- The measures `episodes_to_90pct`, `curve_roughness`, `mean_turn_angle`, `excess_path_length` are "
-            "reprolib's readings of qualitative words (claims.toml metrics with `source = \"choice\"`).", ""]
+            "reprolib's readings of qualitative words (claims.toml metrics with `source = \"choice\"`).",
+            "- A solver's plan is deterministic and meets each held-out episode's own fading: where it fills the relay "
+            "and CPU capacity its model predicts, an episode can drop offloaded bits (C13; `feasible` and "
+            "`violation_C13` in its evaluation records, `paper/investigations/solvers-on-coupled.md`).", ""]
     return "\n".join(out)
 
 
