@@ -173,3 +173,25 @@ def test_sota_losses_are_reported_for_methods_without_networks():
     solvers = {m for m in with_loss if METHODS[m].setting == "solver"}
     assert solvers == {"dinkelbach-bcd", "sca"}
     assert not any(METHODS[m].learned for m in solvers)              # no policy, so no policy loss
+
+
+def test_sota_trend_claims_leave_out_the_untrained_solvers():
+    """A solver's Table III row is its one plan at every checkpoint (checkpoint_table, trained = False), so a trend
+    claim naming it could not hold; the trend claims name only trained methods, and every learned method of
+    Table III (erratum sota-untrained-trend)."""
+    import pandas as pd
+
+    from reprolib.paper import section5 as s5
+    from reprolib.paper.claims import load_claims
+
+    sota = set(table_values(table="tab:sota").method)
+    trends = [c for c in load_claims()["claims"] if c["source"] == "tab:sota" and c["check"]["kind"] == "trend"]
+    assert len(trends) == 2
+    for c in trends:
+        assert set(c["check"]["methods"]) == {m for m in sota if METHODS[m].setting != "solver"}, c["id"]
+    # a solver's rows (no training rewards) are constant over the checkpoints
+    ep = pd.DataFrame({"method": "sca", "seed": 0, "episode": [0, 1], "episode_reward": np.nan,
+                       "ee": [3.0, 5.0], "throughput": 1.0, "data_rate": 1.0, "energy": 1.0})
+    ag = pd.DataFrame({"method": "sca", "seed": 0, "episode": [0, 1], "policy_loss": np.nan, "total_loss": np.nan})
+    ct = s5.checkpoint_table(ep, ag)
+    assert not ct.trained.any() and ct.ee.nunique() == 1
