@@ -18,23 +18,17 @@ import warnings
 import numpy as np
 
 from reprolib.competitors import model
-from reprolib.experiments import RunStore
-from reprolib.experiments.grid import specs
 from reprolib.learners.learner import seed_int
 from reprolib.learners.policy import EVAL_STREAM
 from reprolib.scenario import Scenario
-from reprolib.system import objective
+
+from _plan import quick_sca_plan
 
 warnings.filterwarnings("ignore")
 
 episodes = int(sys.argv[1]) if len(sys.argv) > 1 else 10
 scn = Scenario.preset("coupled")
-spec = next(s for s in specs("tab:sota", "quick", "coupled") if s.method == "sca" and s.seed == 0)
-path = RunStore().plan_path(spec) / "plan.npz"
-if not path.exists():
-    sys.exit(f"no plan at {path}: compute it with reprolib runs run --profile quick --only tab:sota --method sca")
-with np.load(path) as z:
-    plan = objective.Plan(**{k: z[k] for k in z.files})
+plan = quick_sca_plan()
 arrivals, capacity, dropped, offloaded = [], [], [], []
 for e in range(episodes):
     _, r = model.score_env(scn, plan, 0, seed_int(0, EVAL_STREAM, e))

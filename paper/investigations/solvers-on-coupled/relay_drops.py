@@ -6,28 +6,21 @@ paper/results/.plans/) on the model and on one held-out episode of the environme
 relayed, computed and dropped bits and the median relay SINR at the AP.
 Run: python paper/investigations/solvers-on-coupled/relay_drops.py (about 20 s).
 """
-import sys
 import warnings
 
 import numpy as np
 
 from reprolib.competitors import model
-from reprolib.experiments import RunStore
-from reprolib.experiments.grid import specs
 from reprolib.learners.learner import seed_int
 from reprolib.learners.policy import EVAL_STREAM
 from reprolib.scenario import Scenario
-from reprolib.system import objective
+
+from _plan import quick_sca_plan
 
 warnings.filterwarnings("ignore")
 
 scn = Scenario.preset("coupled")
-spec = next(s for s in specs("tab:sota", "quick", "coupled") if s.method == "sca" and s.seed == 0)
-path = RunStore().plan_path(spec) / "plan.npz"
-if not path.exists():
-    sys.exit(f"no plan at {path}: compute it with reprolib runs run --profile quick --only tab:sota --method sca")
-with np.load(path) as z:
-    plan = objective.Plan(**{k: z[k] for k in z.files})
+plan = quick_sca_plan()
 m = model.score_model(scn, plan)
 p, r = model.score_env(scn, plan, 0, seed_int(0, EVAL_STREAM, 0))
 print("model: l_o %.3g relay cap %.3g l_r %.3g l_comp %.3g dropped %.3g" % (m.l_o.sum(), m.l_r_capacity.sum(), m.l_r.sum(), m.l_comp.sum(), m.dropped.sum()))
